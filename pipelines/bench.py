@@ -1,0 +1,197 @@
+"""Stage `bench`: throughput of the batched MPPI adversary against pytorch_mppi on the same Dubins problem."""
+
+from __future__ import annotations
+
+import json
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated
+
+import torch
+import typer
+
+from pipelines._cli import one_line_errors
+from safegil_data.errors import SafegilError
+from safegil_data.mppi import MPPIAdversary, MPPIConfig
+from safegil_data.outputs import staged_output, to_jsonable, write_json
+from safegil_data.progress import progress_bar
+from safegil_data.registry import make_system
+from safegil_data.scenes import SceneBatch, load_scene
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    out_dir: Path
+    batches: tuple[int, ...] = (1, 64, 1024)  # states solved per call
+    num_samples: int = 1000  # N
+    horizon: int = 20  # H steps
+    top_k: int = 10  # K
+    d_bar: float = 0.5  # rad/s
+    min_time_s: float = 1.0  # each measurement repeats until it has run this long (at least twice)
+    peer: bool = True  # also time pytorch_mppi
+    variants: tuple[str, ...] = ("eager", "compiled")  # safegil without / with torch.compile
+    devices: tuple[str, ...] = ()  # empty = cpu, plus cuda when available
+    seed: int = 0
+    overwrite: bool = False
+
+    def __post_init__(self) -> None:
+        if not self.batches or min(self.batches) < 1:
+            raise SafegilError(f"batches={self.batches} must be one or more sizes >= 1")
+        if not self.variants or set(self.variants) - {"eager", "compiled"}:
+            raise SafegilError(f"variants={self.variants} must be eager and/or compiled")
+        bad = [d for d in self.devices if d not in ("cpu", "cuda")]
+        if bad:
+            raise SafegilError(f"devices {bad} not understood; use cpu and/or cuda")
+        if "cuda" in self.devices and not torch.cuda.is_available():
+            raise SafegilError("device cuda asked for, but torch sees no CUDA device")
+        MPPIConfig(self.num_samples, self.horizon, self.top_k)  # validates N, H, K
+
+    @property
+    def resolved_devices(self) -> tuple[str, ...]:
+        return self.devices or (("cpu", "cuda") if torch.cuda.is_available() else ("cpu",))
+
+
+def _seconds_per_call(fn: Callable[[], object], min_time_s: float, sync: Callable[[], None]) -> float:
+    fn()
+    sync()  # warm-up (allocations, kernels)
+    times: list[float] = []
+    while len(times) < 2 or sum(times) < min_time_s:
+        start = time.perf_counter()
+        fn()
+        sync()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def _pytorch_mppi_solver(system, scenes: SceneBatch, config: BenchConfig, device: str):
+    """pytorch_mppi configured for the same game: N, H, bounds |w| <= u_bar - d_bar, min-over-horizon cost.
+
+    pytorch_mppi minimizes, so the terminal-state cost is -min_k l(x_k) over its stored (M, K, T, nx) states;
+    MPPI_Batched has no terminal cost, so states are solved in a loop over one MPPI instance.
+    """
+    from pytorch_mppi import MPPI
+
+    bound = float(system.u_half_range[0]) - config.d_bar
+    one_scene = scenes.index(0).to(device)
+
+    def dynamics(x, u):  # (K, nx), (K, nu) -> (K, nx)
+        return system.step(x, u)
+
+    def running_cost(x, u):  # (K,)
+        return torch.zeros(x.shape[0], device=x.device)
+
+    def terminal_cost(states, actions):  # (M, K, T, nx) -> (M, K)
+        return -system.margin(states.reshape(1, -1, system.nx), one_scene).reshape(states.shape[:3]).amin(-1)
+
+    ctrl = MPPI(dynamics, running_cost, system.nx, torch.eye(1, device=device) * bound**2,
+                num_samples=config.num_samples, horizon=config.horizon, device=device,
+                terminal_state_cost=terminal_cost, lambda_=0.05, u_min=torch.tensor([-bound], device=device),
+                u_max=torch.tensor([bound], device=device))
+
+    def solve(states: torch.Tensor) -> list[torch.Tensor]:
+        out = []
+        for x in states:
+            ctrl.reset()
+            out.append(ctrl.command(x, shift_nominal_trajectory=False))
+        return out
+
+    return solve
+
+
+def run(config: BenchConfig) -> Path:
+    from pipelines.verify import default_scene_path
+    from safegil_data.hj import scene_bounds
+
+    torch.manual_seed(config.seed)  # pytorch_mppi samples from the global torch RNG
+    system = make_system("dubins")
+    scene = load_scene(default_scene_path())
+    (x0, x1), (y0, y1) = scene_bounds(scene)
+    mppi_config = MPPIConfig(config.num_samples, config.horizon, config.top_k)
+    rows = []
+    with staged_output(config.out_dir, overwrite=config.overwrite) as stage:
+        n_rows = len(config.batches) * len(config.resolved_devices)
+        with progress_bar("benchmark rows", total=n_rows, unit="rows") as advance:
+            for device in config.resolved_devices:
+                sync = torch.cuda.synchronize if device == "cuda" else (lambda: None)
+                scenes = SceneBatch.from_scenes([scene], device=device)
+                adversaries = {v: MPPIAdversary(system, mppi_config, device=device, compile=v == "compiled")
+                               for v in config.variants}
+                peer = _pytorch_mppi_solver(system, scenes, config, device) if config.peer else None
+                for batch in config.batches:
+                    gen = torch.Generator().manual_seed(config.seed + batch)
+                    low = torch.tensor([x0, y0, -3.14159])
+                    high = torch.tensor([x1, y1, 3.14159])
+                    states = (low + (high - low) * torch.rand(batch, 3, generator=gen)).to(device)  # (B, 3)
+                    theirs = None
+                    if peer is not None:
+                        theirs = _seconds_per_call(lambda s=states, p=peer: p(s), config.min_time_s, sync)
+                    for variant, adversary in adversaries.items():
+                        ours = _seconds_per_call(
+                            lambda s=states, g=gen, a=adversary, sc=scenes: a.solve(s, sc, config.d_bar, generator=g),
+                            config.min_time_s, sync)
+                        steps = batch * config.num_samples * config.horizon
+                        rows.append({
+                            "batch": batch, "device": device, "variant": variant,
+                            "num_samples": config.num_samples, "horizon": config.horizon,
+                            "safegil_states_per_s": batch / ours, "safegil_sample_steps_per_s": steps / ours,
+                            "pytorch_mppi_states_per_s": None if theirs is None else batch / theirs,
+                            "pytorch_mppi_sample_steps_per_s": None if theirs is None else steps / theirs,
+                            "speedup": None if theirs is None else theirs / ours})
+                    advance(1)
+        import pytorch_mppi
+
+        report = {"rows": rows, "config": to_jsonable(config),
+                  "environment": {
+                      "torch": torch.__version__, "threads": torch.get_num_threads(),
+                      "pytorch_mppi": getattr(pytorch_mppi, "__version__", "0.9.x"),
+                      "cuda": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None}}
+        write_json(stage / "bench_mppi.json", report)
+        (stage / "bench_mppi.md").write_text(format_table(rows) + "\n")
+    return config.out_dir
+
+
+def format_table(rows: list[dict]) -> str:
+    def num(v, fmt):
+        return "n/a" if v is None else format(v, fmt)
+
+    lines = ["| device | safegil variant | batch B | safegil states/s | pytorch_mppi states/s | speedup "
+             "| safegil M sample-steps/s |", "|---|---|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        lines.append(f"| {r['device']} | {r['variant']} | {r['batch']} | {num(r['safegil_states_per_s'], ',.0f')} | "
+                     f"{num(r['pytorch_mppi_states_per_s'], ',.1f')} | {num(r['speedup'], '.1f')}x | "
+                     f"{r['safegil_sample_steps_per_s'] / 1e6:,.1f} |")
+    return "\n".join(lines)
+
+
+cli = typer.Typer(no_args_is_help=True, help="Throughput benchmarks.")
+
+
+@cli.command("mppi")
+@one_line_errors
+def mppi_command(
+    out: Annotated[Path, typer.Option("--out", help="Output directory (bench_mppi.json, bench_mppi.md).")],
+    batches: Annotated[str, typer.Option(help="Comma-separated batch sizes (states per call).")] = "1,64,1024",
+    samples: Annotated[int, typer.Option("--samples", "-N", help="Sampled sequences per state.")] = 1000,
+    horizon: Annotated[int, typer.Option("--horizon", "-H", help="Horizon in steps of 0.1 s.")] = 20,
+    min_time: Annotated[float, typer.Option(help="Seconds each measurement repeats for (at least 2 runs).")] = 1.0,
+    peer: Annotated[bool, typer.Option(help="Also time pytorch_mppi on the same problem.")] = True,
+    variants: Annotated[str, typer.Option(help="safegil variants: eager, compiled (torch.compile, ~40 s once).")
+                        ] = "eager,compiled",
+    devices: Annotated[str, typer.Option(help="Comma-separated: cpu, cuda; empty = cpu (+ cuda if present).")] = "",
+    overwrite: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
+) -> None:
+    """States solved per second (N x H sample-steps each) for the MPC-SafeGIL adversary vs pytorch_mppi."""
+    try:
+        sizes = tuple(int(b) for b in batches.split(","))
+    except ValueError:
+        raise SafegilError(f"--batches={batches!r} must be comma-separated integers, e.g. 1,64,1024") from None
+    config = BenchConfig(out_dir=out, batches=sizes, num_samples=samples, horizon=horizon, min_time_s=min_time,
+                         peer=peer, variants=tuple(v for v in variants.split(",") if v),
+                         devices=tuple(d for d in devices.split(",") if d), overwrite=overwrite)
+    path = run(config)
+    report = json.loads((path / "bench_mppi.json").read_text())
+    typer.echo(format_table(report["rows"]))
+    typer.echo(f"wrote {path}/bench_mppi.json")

@@ -1,0 +1,236 @@
+"""Stage `verify`: the MPPI disturbance against HJ reachability on the Dubins car (paper Sec. IV-A, Fig. 2)."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import torch
+import typer
+
+from pipelines._cli import one_line_errors
+from safegil_data.errors import SafegilError
+from safegil_data.hj import HJConfig, scene_bounds, solve_dubins_brt
+from safegil_data.mppi import MPPIAdversary, MPPIConfig
+from safegil_data.outputs import staged_output, write_json
+from safegil_data.progress import progress_bar
+from safegil_data.registry import make_system
+from safegil_data.scenes import SceneBatch, load_scene, save_scene
+from safegil_data.systems.dubins import DubinsCar
+
+DEFAULT_SCENE = "dubins_default.json"
+
+
+def default_scene_path() -> Path:
+    return Path(str(resources.files("safegil_data") / "assets" / "scenes" / DEFAULT_SCENE))
+
+
+@dataclass(frozen=True)
+class VerifyConfig:
+    out_dir: Path
+    scene: Path | None = None  # scene JSON; None = the shipped default scene
+    n_states: int = 100_000  # random free-space states with a non-zero HJ gradient
+    d_bar: float = 0.5  # rad/s, disturbance bound (paper: 0.5 * omega_max)
+    grad_threshold: float = 0.01  # m/rad; |dV/dtheta| at or below it counts as zero gradient
+    mppi: MPPIConfig = field(default_factory=lambda: MPPIConfig(num_samples=1000, horizon=20, top_k=10))
+    hj: HJConfig = field(default_factory=HJConfig)
+    slice_theta: float = 0.0  # rad, heading of the plotted slice
+    slice_resolution: int = 101  # lattice points per axis of the plotted slice
+    compile: bool = False  # torch.compile the MPPI rollout
+    seed: int = 0
+    device: str = "auto"  # auto, cpu, cuda
+    overwrite: bool = False
+
+    def __post_init__(self) -> None:
+        if self.n_states < 1:
+            raise SafegilError(f"n_states={self.n_states} must be >= 1")
+        if not self.grad_threshold >= 0:
+            raise SafegilError(f"grad_threshold={self.grad_threshold} must be >= 0 m/rad")
+        if self.slice_resolution < 2:
+            raise SafegilError(f"slice_resolution={self.slice_resolution} must be >= 2")
+        if self.device not in ("auto", "cpu", "cuda"):
+            raise SafegilError(f"device={self.device!r} must be auto, cpu or cuda")
+
+    @property
+    def resolved_device(self) -> str:
+        if self.device == "auto":
+            return "cuda" if torch.cuda.is_available() else "cpu"
+        return self.device
+
+
+def _mppi_disturbance(adversary: MPPIAdversary, states: np.ndarray, scenes: SceneBatch, d_bar: float,
+                      generator: torch.Generator, label: str, block: int = 4096) -> np.ndarray:
+    out = []
+    with progress_bar(label, total=len(states), unit="states") as advance:
+        for lo in range(0, len(states), block):
+            x = torch.from_numpy(states[lo:lo + block])  # (b, 3)
+            out.append(adversary.solve(x, scenes, d_bar, generator=generator).disturbance[:, 0].cpu().numpy())
+            advance(len(x))
+    return np.concatenate(out)
+
+
+def _sample_states(rng: np.random.Generator, bounds, n: int, keep) -> tuple[np.ndarray, int]:
+    """Uniform states in bounds x [-pi, pi) accepted by ``keep``, until n are found; and how many were drawn."""
+    (x0, x1), (y0, y1) = bounds
+    found, drawn = [], 0
+    while sum(len(f) for f in found) < n:
+        batch = max(4096, 2 * n)
+        states = rng.uniform([x0, y0, -math.pi], [x1, y1, math.pi], size=(batch, 3)).astype(np.float32)
+        drawn += batch
+        found.append(states[keep(states)])
+        if drawn > 200 * n + 10**6 and not sum(len(f) for f in found):
+            raise SafegilError("no state in the scene has free space and a non-zero HJ gradient; check the scene")
+    return np.concatenate(found)[:n], drawn
+
+
+def run(config: VerifyConfig) -> Path:
+    scene_path = config.scene or default_scene_path()
+    scene = load_scene(scene_path)
+    if not scene.obstacles:
+        raise SafegilError(f"scene {str(scene_path)!r} has no obstacles: nothing to verify against")
+    system: DubinsCar = make_system("dubins")
+    omega_max = float(system.u_half_range[0])
+    if not 0 <= config.d_bar < omega_max:
+        raise SafegilError(f"d_bar={config.d_bar} must be in [0, omega_max={omega_max}) rad/s")
+    device = config.resolved_device
+    bounds = scene_bounds(scene)
+    timings: dict[str, float] = {}
+
+    with staged_output(config.out_dir, overwrite=config.overwrite) as stage:
+        write_json(stage / "config.json", {**_config_dict(config), "scene_path": str(scene_path),
+                                           "resolved_device": device, "bounds": bounds})
+        save_scene(scene, stage / "scene.json")
+        started = time.perf_counter()
+        with progress_bar(f"HJ reachability {config.hj.grid_shape} ({config.hj.accuracy})", total=None):
+            hj_solution = solve_dubins_brt(scene, speed=system.speed, omega_max=omega_max, d_bar=config.d_bar,
+                                           config=config.hj)
+        timings["hj_solve_s"] = hj_solution.solve_s
+
+        scenes = SceneBatch.from_scenes([scene], device=device)
+        cpu_scenes = SceneBatch.from_scenes([scene])
+
+        def keep(states: np.ndarray) -> np.ndarray:
+            free = system.margin(torch.from_numpy(states)[None], cpu_scenes)[0].numpy() > 0
+            grad = hj_solution.grad_theta_at(states)
+            return free & (np.abs(grad) > config.grad_threshold)
+
+        t = time.perf_counter()
+        rng = np.random.default_rng(config.seed)
+        states, drawn = _sample_states(rng, bounds, config.n_states, keep)
+        d_hj, grad = hj_solution.disturbance_at(states, config.grad_threshold)
+        inside_brt = hj_solution.value_at(states) <= 0
+        timings["sample_states_s"] = time.perf_counter() - t
+
+        adversary = MPPIAdversary(system, config.mppi, device=device, compile=config.compile)
+        generator = torch.Generator().manual_seed(config.seed)
+        t = time.perf_counter()
+        d_mppi = _mppi_disturbance(adversary, states, scenes, config.d_bar, generator, "MPPI disturbance")
+        timings["mppi_s"] = time.perf_counter() - t
+
+        # The figure's slice: a lattice over the bounds at one heading, free space only.
+        t = time.perf_counter()
+        xs = np.linspace(bounds[0][0], bounds[0][1], config.slice_resolution, dtype=np.float32)
+        ys = np.linspace(bounds[1][0], bounds[1][1], config.slice_resolution, dtype=np.float32)
+        gx, gy = np.meshgrid(xs, ys, indexing="xy")
+        lattice = np.stack([gx.ravel(), gy.ravel(), np.full(gx.size, config.slice_theta, np.float32)], axis=1)
+        lattice = lattice[system.margin(torch.from_numpy(lattice)[None], cpu_scenes)[0].numpy() > 0]
+        slice_hj, slice_grad = hj_solution.disturbance_at(lattice, config.grad_threshold)
+        slice_zero = np.abs(slice_grad) <= config.grad_threshold
+        slice_mppi = _mppi_disturbance(adversary, lattice, scenes, config.d_bar,
+                                       torch.Generator().manual_seed(config.seed + 1), "MPPI on the θ slice")
+        timings["slice_s"] = time.perf_counter() - t
+
+        diff = d_mppi - d_hj
+        slice_keep = ~slice_zero
+        report = {
+            "mse": float(np.mean(diff**2)),
+            "agreement": float(np.mean(np.sign(d_mppi) == np.sign(d_hj))),
+            "n_states": len(states),
+            "n_states_drawn": drawn,
+            "fraction_of_drawn_kept": len(states) / drawn,
+            "fraction_inside_brt": float(inside_brt.mean()),
+            "mse_inside_brt": float(np.mean(diff[inside_brt] ** 2)) if inside_brt.any() else None,
+            "mse_outside_brt": float(np.mean(diff[~inside_brt] ** 2)) if (~inside_brt).any() else None,
+            "mppi_zero_fraction": float(np.mean(d_mppi == 0)),
+            "slice": {
+                "theta_rad": config.slice_theta,
+                "n_free_states": len(lattice),
+                "n_nonzero_gradient": int(slice_keep.sum()),
+                "mse": float(np.mean((slice_mppi - slice_hj)[slice_keep] ** 2)) if slice_keep.any() else None,
+                "agreement": float(np.mean((np.sign(slice_mppi) == np.sign(slice_hj))[slice_keep]))
+                if slice_keep.any() else None,
+            },
+            "paper_mse": 0.19,
+            "settings": {
+                "scene": scene.name, "d_bar_rad_s": config.d_bar, "omega_max_rad_s": omega_max,
+                "dt_s": system.dt, "speed_m_s": system.speed, "grad_threshold_m_per_rad": config.grad_threshold,
+                "mppi": config.mppi.to_dict(), "hj": config.hj.to_dict(), "seed": config.seed, "device": device,
+            },
+            "timings_s": {**timings, "mppi_states_per_s": len(states) / timings["mppi_s"],
+                          "total_s": time.perf_counter() - started},
+        }
+        write_json(stage / "verify.json", report)
+        from safegil_data.figures import plot_disturbance_fields
+        from safegil_data.recording import record_verification
+
+        title = (f"{scene.name}: MSE {report['mse']:.3f} over {len(states):,} states "
+                 f"(agreement {report['agreement']:.1%}; paper MSE 0.19)")
+        plot_disturbance_fields(stage / "verify_slice.png", scene, bounds, lattice[:, :2], slice_hj, slice_mppi,
+                                slice_zero, theta=config.slice_theta, title=title)
+        spacing = float(xs[1] - xs[0])
+        record_verification(stage / "verify.rrd", scene, lattice[:, :2], slice_hj, slice_mppi, slice_zero,
+                            radius_m=spacing / 2)
+    return config.out_dir
+
+
+def _config_dict(config: VerifyConfig) -> dict:
+    from safegil_data.outputs import to_jsonable
+
+    return to_jsonable(config)
+
+
+cli = typer.Typer(no_args_is_help=True, help="Check the MPPI disturbance against HJ reachability.")
+
+
+@cli.command("dubins")
+@one_line_errors
+def dubins_command(
+    out: Annotated[Path, typer.Option("--out", help="Output directory (verify.json, verify_slice.png, verify.rrd).")],
+    scene: Annotated[Path | None, typer.Option(help="Scene JSON (obstacles in m); default: the shipped scene.")] = None,
+    n_states: Annotated[int, typer.Option(help="Random free-space states with a non-zero HJ gradient.")] = 100_000,
+    samples: Annotated[int, typer.Option("--samples", "-N", help="MPPI sampled sequences per state.")] = 1000,
+    horizon: Annotated[int, typer.Option("--horizon", "-H", help="MPPI horizon in steps of 0.1 s.")] = 20,
+    top_k: Annotated[int, typer.Option("--top-k", "-K", help="MPPI sequences averaged.")] = 10,
+    temperature: Annotated[float, typer.Option(help="MPPI temperature lambda (m).")] = MPPIConfig.temperature,
+    noise_std: Annotated[float, typer.Option(help="MPPI sampling std, fraction of the |w| bound.")] = 1.0,
+    d_bar: Annotated[float, typer.Option(help="Disturbance bound (rad/s); omega_max is 1 rad/s.")] = 0.5,
+    grid: Annotated[int, typer.Option(help="HJ grid points per dimension (grid^3 cells).")] = 101,
+    accuracy: Annotated[str, typer.Option(help="HJ solver accuracy: low, medium, high, very_high.")] = "high",
+    hj_horizon: Annotated[float, typer.Option(help="HJ tube horizon (s).")] = 2.0,
+    grad_threshold: Annotated[float, typer.Option(help="|dV/dtheta| (m/rad) at or below it is zero.")] = 0.01,
+    slice_resolution: Annotated[int, typer.Option(help="Lattice points per axis of the plotted slice.")] = 101,
+    compile: Annotated[bool, typer.Option(help="torch.compile the MPPI rollout (~2x on CPU, ~40 s once).")
+                       ] = False,
+    seed: Annotated[int, typer.Option(help="Seed of the state sampler and the MPPI noise.")] = 0,
+    device: Annotated[str, typer.Option(help="auto, cpu or cuda.")] = "auto",
+    overwrite: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
+) -> None:
+    """Reproduce the paper's Fig. 2: MPPI d* vs HJ d* on the Dubins car; writes MSE, agreement and timings."""
+    config = VerifyConfig(
+        out_dir=out, scene=scene, n_states=n_states, d_bar=d_bar, grad_threshold=grad_threshold,
+        mppi=MPPIConfig(num_samples=samples, horizon=horizon, top_k=top_k, temperature=temperature,
+                        noise_std=noise_std),
+        hj=HJConfig(grid_shape=(grid, grid, grid), horizon_s=hj_horizon, accuracy=accuracy),
+        slice_resolution=slice_resolution, compile=compile, seed=seed, device=device, overwrite=overwrite)
+    path = run(config)
+    report = json.loads((path / "verify.json").read_text())
+    typer.echo(f"MSE {report['mse']:.4f} (paper 0.19), sign agreement {report['agreement']:.2%} "
+               f"over {report['n_states']:,} states; HJ {report['timings_s']['hj_solve_s']:.1f} s, "
+               f"MPPI {report['timings_s']['mppi_s']:.1f} s")
+    typer.echo(f"wrote {path}/verify.json, verify_slice.png, verify.rrd (open: safegil view {path})")

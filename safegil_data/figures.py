@@ -1,0 +1,55 @@
+"""Matplotlib figures (PNG). Matplotlib is imported lazily with the Agg backend: no display needed."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from safegil_data.recording import NEGATIVE_RGB, OBSTACLE_RGB, POSITIVE_RGB
+from safegil_data.scenes import Scene
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _rgb(color: tuple[int, int, int]) -> tuple[float, ...]:
+    return tuple(c / 255 for c in color)
+
+
+def plot_disturbance_fields(path: Path, scene: Scene, bounds, positions: np.ndarray, d_hj: np.ndarray,
+                            d_mppi: np.ndarray, zero_gradient: np.ndarray, *, theta: float, title: str) -> Path:
+    """The paper's Fig. 2: HJ and MPPI disturbance directions on one heading slice, side by side."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(11, 5.3), constrained_layout=True)
+    (x0, x1), (y0, y1) = bounds
+    size = (300 / np.sqrt(max(len(positions), 1))) ** 2  # marker area (pt^2) that tiles the lattice
+    panels = (("(a) HJ reachability", d_hj, zero_gradient), ("(b) MPPI (MPC-SafeGIL)", d_mppi, None))
+    for ax, (name, d, zero) in zip(axes, panels, strict=True):
+        directions = ((1, POSITIVE_RGB, "d* = +d̄ (turn left)"), (-1, NEGATIVE_RGB, "d* = -d̄ (turn right)"))
+        for sign, color, label in directions:
+            keep = (np.sign(d) == sign) & (np.ones_like(zero_gradient) if zero is None else ~zero)
+            ax.scatter(positions[keep, 0], positions[keep, 1], s=size, marker="s", color=_rgb(color),
+                       linewidths=0, label=label)
+        if zero is not None:
+            ax.scatter(positions[zero, 0], positions[zero, 1], s=size / 6, color="black", linewidths=0,
+                       label="zero gradient")
+        for o in scene.obstacles:
+            ax.add_patch(plt.Circle((o.x, o.y), o.radius, color=_rgb(OBSTACLE_RGB), zorder=3))
+        ax.set_xlim(x0, x1)
+        ax.set_ylim(y0, y1)
+        ax.set_aspect("equal")
+        ax.set_xlabel("px (m)")
+        ax.set_ylabel("py (m)")
+        ax.set_title(f"{name}, θ = {theta:g} rad")
+    axes[1].legend(*axes[0].get_legend_handles_labels(), loc="upper right", fontsize=8, framealpha=0.9)
+    fig.suptitle(title)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

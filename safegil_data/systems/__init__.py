@@ -1,0 +1,3 @@
+from safegil_data.systems.base import System
+
+__all__ = ["System"]

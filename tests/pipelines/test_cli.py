@@ -1,0 +1,101 @@
+"""The stages end to end at tiny sizes, through typer's CliRunner."""
+
+import json
+
+import pytest
+from typer.testing import CliRunner
+
+from pipelines.cli import app
+
+runner = CliRunner()
+TINY_VERIFY = ["verify", "dubins", "--n-states", "300", "--grid", "25", "--accuracy", "low",
+               "--samples", "100", "--slice-resolution", "21"]
+
+
+def invoke(*args):
+    return runner.invoke(app, list(args))
+
+
+@pytest.fixture(scope="module")
+def verified(tmp_path_factory):
+    out = tmp_path_factory.mktemp("v") / "verify"
+    result = invoke(*TINY_VERIFY, "--out", str(out))
+    assert result.exit_code == 0, result.output
+    return out, result
+
+
+def test_verify_writes_report_figure_and_recording(verified):
+    out, result = verified
+    report = json.loads((out / "verify.json").read_text())
+    assert report["n_states"] == 300
+    assert 0 <= report["mse"] <= 1.0 and 0 <= report["agreement"] <= 1
+    assert report["settings"]["mppi"]["num_samples"] == 100 and report["settings"]["hj"]["grid_shape"] == [25] * 3
+    assert set(report["timings_s"]) >= {"hj_solve_s", "mppi_s", "total_s"}
+    assert (out / "verify_slice.png").stat().st_size > 10_000
+    assert (out / "verify.rrd").stat().st_size > 1_000
+    assert json.loads((out / "config.json").read_text())["n_states"] == 300
+    assert "MSE" in result.output
+
+
+def test_verify_refuses_an_existing_output_without_overwrite(verified):
+    out, _ = verified
+    before = (out / "verify.json").read_bytes()
+    result = invoke(*TINY_VERIFY, "--out", str(out))
+    assert result.exit_code == 2
+    assert "already exists; pass --overwrite" in result.output
+    assert (out / "verify.json").read_bytes() == before
+
+
+def test_verify_bad_inputs_are_one_line_errors(tmp_path):
+    bad_scene = tmp_path / "bad.json"
+    bad_scene.write_text('{"obstacles": [{"x": 1, "y": 1}]}')
+    cases = [
+        (["--scene", str(bad_scene)], "obstacles[0]"),
+        (["--scene", str(tmp_path / "missing.json")], "does not exist"),
+        (["--d-bar", "1.0"], "d_bar=1.0 must be in [0, omega_max=1.0)"),
+        (["--top-k", "500"], "top_k K=500 must be in [1, N=100]"),
+        (["--accuracy", "best"], "accuracy='best'"),
+    ]
+    for extra, fragment in cases:
+        result = invoke(*TINY_VERIFY, "--out", str(tmp_path / "o"), *extra)
+        assert result.exit_code == 2, (extra, result.output)
+        lines = [line for line in result.output.splitlines() if line.strip()]
+        assert lines[-1].startswith("error: ") and fragment in lines[-1], result.output
+        assert not (tmp_path / "o").exists()
+
+
+def test_bench_writes_rows_against_pytorch_mppi(tmp_path):
+    out = tmp_path / "bench"
+    result = invoke("bench", "mppi", "--out", str(out), "--batches", "1,3", "--samples", "64", "--horizon", "5",
+                    "--min-time", "0.01", "--variants", "eager", "--devices", "cpu")
+    assert result.exit_code == 0, result.output
+    rows = json.loads((out / "bench_mppi.json").read_text())["rows"]
+    assert [r["batch"] for r in rows] == [1, 3]
+    for row in rows:
+        assert row["safegil_states_per_s"] > 0 and row["pytorch_mppi_states_per_s"] > 0
+        assert row["speedup"] == pytest.approx(row["safegil_states_per_s"] / row["pytorch_mppi_states_per_s"])
+    assert "| cpu | eager | 3 |" in result.output
+
+
+def test_bench_bad_batches(tmp_path):
+    result = invoke("bench", "mppi", "--out", str(tmp_path / "b"), "--batches", "1,x")
+    assert result.exit_code == 2 and "must be comma-separated integers" in result.output
+
+
+def test_view_without_display_prints_the_command(verified, monkeypatch):
+    out, _ = verified
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    result = invoke("view", str(out), "--no-spawn")
+    assert result.exit_code == 0 and "verify.rrd" in result.output
+
+
+def test_view_missing_recordings(tmp_path):
+    result = invoke("view", str(tmp_path))
+    assert result.exit_code == 2 and "no .rrd recording" in result.output
+
+
+def test_every_command_has_help():
+    for args in (["--help"], ["verify", "dubins", "--help"], ["bench", "mppi", "--help"], ["view", "--help"]):
+        result = invoke(*args)
+        assert result.exit_code == 0 and "Usage" in result.output

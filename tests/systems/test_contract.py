@@ -1,0 +1,70 @@
+"""Contract tests over every registered system."""
+
+import pytest
+import torch
+
+from safegil_data.errors import SafegilError
+from safegil_data.registry import make_system, system_names
+from safegil_data.scenes import SceneBatch
+from safegil_data.systems.base import System
+
+SYSTEMS = system_names()
+
+
+def random_states(system, batch, gen):
+    x = torch.randn(batch, system.nx, generator=gen)
+    x[:, :2] = x[:, :2] * 2 + 5  # positions around the middle of a 10 m square
+    return x
+
+
+def random_controls(system, shape, gen):
+    u = torch.rand(*shape, system.nu, generator=gen)
+    return system.u_low + (system.u_high - system.u_low) * u
+
+
+@pytest.mark.parametrize("name", SYSTEMS)
+def test_step_is_batched_float32_and_equals_a_loop(name, gen):
+    system = make_system(name)
+    x, u = random_states(system, 6, gen), random_controls(system, (6,), gen)
+    nxt = system.step(x, u)
+    assert nxt.shape == (6, system.nx) and nxt.dtype == torch.float32 and torch.isfinite(nxt).all()
+    loop = torch.cat([system.step(x[i:i + 1], u[i:i + 1]) for i in range(6)])
+    torch.testing.assert_close(nxt, loop)
+
+
+@pytest.mark.parametrize("name", SYSTEMS)
+def test_min_margin_along_equals_the_reference_loop(name, gen, four_cylinders):
+    system = make_system(name)
+    x0 = random_states(system, 4, gen)
+    controls = random_controls(system, (4, 32, 15), gen)
+    scenes = SceneBatch.from_scenes([four_cylinders]).expand(4)
+    fast = system.min_margin_along(x0, controls, scenes)
+    reference = System.min_margin_along(system, x0, controls, scenes)
+    assert fast.shape == (4, 32)
+    torch.testing.assert_close(fast, reference, atol=1e-4, rtol=0)
+
+
+@pytest.mark.parametrize("name", SYSTEMS)
+def test_rollout_matches_repeated_steps(name, gen):
+    system = make_system(name)
+    x0 = random_states(system, 3, gen)
+    controls = random_controls(system, (3, 5), gen)
+    states = system.rollout(x0, controls)
+    assert states.shape == (3, 6, system.nx)
+    x = x0
+    for k in range(5):
+        x = system.step(x, controls[:, k])
+    torch.testing.assert_close(states[:, -1], x)
+
+
+@pytest.mark.parametrize("name", SYSTEMS)
+def test_names_and_bounds(name):
+    system = make_system(name)
+    assert len(system.state_names) == system.nx and len(system.control_names) == system.nu
+    assert (system.u_low < system.u_high).all() and system.dt > 0
+    assert torch.equal(system.clip_control(system.u_high + 1), system.u_high)
+
+
+def test_unknown_system_lists_the_choices():
+    with pytest.raises(SafegilError, match="unknown system 'car'; choose one of: dubins"):
+        make_system("car")
