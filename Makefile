@@ -32,7 +32,7 @@ test: setup
 	SAFEGIL_QUIET=1 $(BIN)/pytest -q
 
 demo: setup
-	$(BIN)/safegil verify dubins --out $(OUT)/demo/verify --n-states 20000 --accuracy medium --device $(DEVICE) --overwrite
+	$(BIN)/safegil verify dubins --out $(OUT)/demo/verify --device $(DEVICE) --overwrite
 	@echo "demo outputs: $(OUT)/demo/verify (verify.json, verify_slice.png, verify.rrd); open with: $(BIN)/safegil view $(OUT)/demo/verify"
 
 verify: setup

@@ -43,6 +43,7 @@ class VerifyConfig:
     slice_theta: float = 0.0  # rad, heading of the plotted slice
     slice_resolution: int = 101  # lattice points per axis of the plotted slice
     compile: bool = False  # torch.compile the MPPI rollout
+    sweep_states: int = 0  # > 0: also tabulate MSE against N, H, K and lambda on this many of the states
     seed: int = 0
     device: str = "auto"  # auto, cpu, cuda
     overwrite: bool = False
@@ -52,6 +53,8 @@ class VerifyConfig:
             raise SafegilError(f"n_states={self.n_states} must be >= 1")
         if not self.grad_threshold >= 0:
             raise SafegilError(f"grad_threshold={self.grad_threshold} must be >= 0 m/rad")
+        if self.sweep_states < 0:
+            raise SafegilError(f"sweep_states={self.sweep_states} must be >= 0")
         if self.slice_resolution < 2:
             raise SafegilError(f"slice_resolution={self.slice_resolution} must be >= 2")
         if self.device not in ("auto", "cpu", "cuda"):
@@ -76,7 +79,7 @@ def _mppi_disturbance(adversary: MPPIAdversary, states: np.ndarray, scenes: Scen
 
 
 def _sample_states(rng: np.random.Generator, bounds, n: int, keep) -> tuple[np.ndarray, int]:
-    """Uniform states in bounds x [-pi, pi) accepted by ``keep``, until n are found; and how many were drawn."""
+    """Uniform states in bounds x [-pi, pi) accepted by ``keep``, until n are found; and the acceptance rate."""
     (x0, x1), (y0, y1) = bounds
     found, drawn = [], 0
     while sum(len(f) for f in found) < n:
@@ -86,7 +89,8 @@ def _sample_states(rng: np.random.Generator, bounds, n: int, keep) -> tuple[np.n
         found.append(states[keep(states)])
         if drawn > 200 * n + 10**6 and not sum(len(f) for f in found):
             raise SafegilError("no state in the scene has free space and a non-zero HJ gradient; check the scene")
-    return np.concatenate(found)[:n], drawn
+    accepted = np.concatenate(found)
+    return accepted[:n], len(accepted) / drawn
 
 
 def run(config: VerifyConfig) -> Path:
@@ -122,7 +126,7 @@ def run(config: VerifyConfig) -> Path:
 
         t = time.perf_counter()
         rng = np.random.default_rng(config.seed)
-        states, drawn = _sample_states(rng, bounds, config.n_states, keep)
+        states, acceptance = _sample_states(rng, bounds, config.n_states, keep)
         d_hj, grad = hj_solution.disturbance_at(states, config.grad_threshold)
         inside_brt = hj_solution.value_at(states) <= 0
         timings["sample_states_s"] = time.perf_counter() - t
@@ -152,8 +156,7 @@ def run(config: VerifyConfig) -> Path:
             "mse": float(np.mean(diff**2)),
             "agreement": float(np.mean(np.sign(d_mppi) == np.sign(d_hj))),
             "n_states": len(states),
-            "n_states_drawn": drawn,
-            "fraction_of_drawn_kept": len(states) / drawn,
+            "fraction_of_random_states_kept": acceptance,  # free space with a non-zero HJ gradient
             "fraction_inside_brt": float(inside_brt.mean()),
             "mse_inside_brt": float(np.mean(diff[inside_brt] ** 2)) if inside_brt.any() else None,
             "mse_outside_brt": float(np.mean(diff[~inside_brt] ** 2)) if (~inside_brt).any() else None,
@@ -175,6 +178,12 @@ def run(config: VerifyConfig) -> Path:
             "timings_s": {**timings, "mppi_states_per_s": len(states) / timings["mppi_s"],
                           "total_s": time.perf_counter() - started},
         }
+        if config.sweep_states:
+            t = time.perf_counter()
+            rows = _sweep(system, config, states[: config.sweep_states], d_hj[: config.sweep_states], scenes, device)
+            report["timings_s"]["sweep_s"] = time.perf_counter() - t
+            write_json(stage / "sweep.json", {"rows": rows, "n_states": min(len(states), config.sweep_states)})
+            (stage / "sweep.md").write_text(format_sweep(rows) + "\n")
         write_json(stage / "verify.json", report)
         from safegil_data.figures import plot_disturbance_fields
         from safegil_data.recording import record_verification
@@ -187,6 +196,38 @@ def run(config: VerifyConfig) -> Path:
         record_verification(stage / "verify.rrd", scene, lattice[:, :2], slice_hj, slice_mppi, slice_zero,
                             radius_m=spacing / 2)
     return config.out_dir
+
+
+SWEEP = {"num_samples": (100, 300, 1000, 3000), "horizon": (5, 10, 20, 30), "top_k": (1, 10, 100),
+         "temperature": (0.01, 0.05, 0.5, 5.0)}
+
+
+def _sweep(system, config: VerifyConfig, states: np.ndarray, d_hj: np.ndarray, scenes: SceneBatch,
+           device: str) -> list[dict]:
+    """MSE and agreement when one MPPI setting at a time moves away from the run's settings."""
+    base = config.mppi.to_dict()
+    variants = [dict(base)]
+    for key, values in SWEEP.items():
+        variants += [{**base, key: v} for v in values if v != base[key]]
+    rows = []
+    for settings in variants:
+        mppi = MPPIConfig(**{**settings, "top_k": min(settings["top_k"], settings["num_samples"])})
+        adversary = MPPIAdversary(system, mppi, device=device)
+        t = time.perf_counter()
+        d = _mppi_disturbance(adversary, states, scenes, config.d_bar, torch.Generator().manual_seed(config.seed),
+                              f"sweep N={mppi.num_samples} H={mppi.horizon} K={mppi.top_k} λ={mppi.temperature}")
+        rows.append({"num_samples": mppi.num_samples, "horizon": mppi.horizon, "top_k": mppi.top_k,
+                     "temperature": mppi.temperature, "mse": float(np.mean((d - d_hj) ** 2)),
+                     "agreement": float(np.mean(np.sign(d) == np.sign(d_hj))), "seconds": time.perf_counter() - t})
+    return rows
+
+
+def format_sweep(rows: list[dict]) -> str:
+    lines = ["| N | H (steps) | K | λ (m) | MSE | sign agreement | MPPI s |", "|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        lines.append(f"| {r['num_samples']} | {r['horizon']} | {r['top_k']} | {r['temperature']:g} | "
+                     f"{r['mse']:.4f} | {r['agreement']:.2%} | {r['seconds']:.1f} |")
+    return "\n".join(lines)
 
 
 def _config_dict(config: VerifyConfig) -> dict:
@@ -215,6 +256,8 @@ def dubins_command(
     hj_horizon: Annotated[float, typer.Option(help="HJ tube horizon (s).")] = 2.0,
     grad_threshold: Annotated[float, typer.Option(help="|dV/dtheta| (m/rad) at or below it is zero.")] = 0.01,
     slice_resolution: Annotated[int, typer.Option(help="Lattice points per axis of the plotted slice.")] = 101,
+    sweep_states: Annotated[int, typer.Option(help="Also tabulate MSE vs N, H, K, lambda on this many states.")
+                            ] = 0,
     compile: Annotated[bool, typer.Option(help="torch.compile the MPPI rollout (~2x on CPU, ~40 s once).")
                        ] = False,
     seed: Annotated[int, typer.Option(help="Seed of the state sampler and the MPPI noise.")] = 0,
@@ -227,7 +270,8 @@ def dubins_command(
         mppi=MPPIConfig(num_samples=samples, horizon=horizon, top_k=top_k, temperature=temperature,
                         noise_std=noise_std),
         hj=HJConfig(grid_shape=(grid, grid, grid), horizon_s=hj_horizon, accuracy=accuracy),
-        slice_resolution=slice_resolution, compile=compile, seed=seed, device=device, overwrite=overwrite)
+        slice_resolution=slice_resolution, sweep_states=sweep_states, compile=compile, seed=seed, device=device,
+        overwrite=overwrite)
     path = run(config)
     report = json.loads((path / "verify.json").read_text())
     typer.echo(f"MSE {report['mse']:.4f} (paper 0.19), sign agreement {report['agreement']:.2%} "
