@@ -108,14 +108,8 @@ class MPPIAdversary:
         It is stored horizon-major, (B, H, N, nu) in memory, so that reductions over the horizon run over
         contiguous slabs of samples; the returned view has the logical (B, N, H, nu) order.
         """
-        shape = (self.config.horizon, self.config.num_samples, self.system.nu)
-        if isinstance(generator, torch.Generator):
-            noise = torch.randn((batch, *shape), generator=generator, device=generator.device)  # (B, H, N, nu)
-        else:
-            if len(generator) != batch:
-                raise SafegilError(f"got {len(generator)} generators for {batch} states; pass one or one per state")
-            noise = torch.stack([torch.randn(shape, generator=g, device=g.device) for g in generator])
-        return noise.to(self.device).transpose(1, 2)  # (B, N, H, nu) view
+        return standard_noise(batch, self.config.num_samples, self.config.horizon, self.system.nu, generator,
+                              self.device)  # (B, N, H, nu)
 
     def solve_with_noise(self, x0: torch.Tensor, scenes: SceneBatch, d_bar: torch.Tensor | float,
                          noise: torch.Tensor, *, warm_start: torch.Tensor | None = None) -> AdversaryResult:
@@ -184,6 +178,20 @@ class MPPIAdversary:
             raise SafegilError(f"d_bar={d_bar[b, i].item():g} must be < u_bar={self.half_range[i].item():g} "
                                f"(half-range of {self.system.control_names[i]}); |w| <= u_bar - d_bar needs room")
         return x0, d_bar
+
+
+def standard_noise(batch: int, samples: int, horizon: int, nu: int, generator: Generators,
+                   device: torch.device) -> torch.Tensor:
+    """Standard normal (B, N, H, nu) as a view of horizon-major (B, H, N, nu) memory; one generator for the
+    batch, or one per state (each state's draws then depend on its own generator only)."""
+    shape = (horizon, samples, nu)
+    if isinstance(generator, torch.Generator):
+        noise = torch.randn((batch, *shape), generator=generator, device=generator.device)  # (B, H, N, nu)
+    else:
+        if len(generator) != batch:
+            raise SafegilError(f"got {len(generator)} generators for {batch} states; pass one or one per state")
+        noise = torch.stack([torch.randn(shape, generator=g, device=g.device) for g in generator])
+    return noise.to(device).transpose(1, 2)  # (B, N, H, nu) view
 
 
 def _concat(parts: list[AdversaryResult]) -> AdversaryResult:

@@ -21,23 +21,26 @@ def check_output_dir(out_dir: Path, overwrite: bool) -> None:
 
 
 @contextlib.contextmanager
-def staged_output(out_dir: Path, *, overwrite: bool = False) -> Iterator[Path]:
-    """Yield a fresh staging directory; on success it replaces ``out_dir``, on any error it is removed.
+def staged_output(out_dir: Path, *, overwrite: bool = False, create: bool = True) -> Iterator[Path]:
+    """Yield a staging directory beside ``out_dir``; on success it replaces ``out_dir``, on any error it goes.
 
     An interrupted run (Ctrl-C included) leaves ``out_dir`` as it was: never a half-written artifact.
+    ``create=False`` yields a path that does not exist yet (for writers that insist on creating their root).
     """
     out_dir = Path(out_dir)
     check_output_dir(out_dir, overwrite)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.partial-", dir=out_dir.parent))
+    holder = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.partial-", dir=out_dir.parent))
+    stage = holder / out_dir.name
+    if create:
+        stage.mkdir()
     try:
         yield stage
-    except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
-        raise
-    if out_dir.exists():
-        shutil.rmtree(out_dir)
-    stage.rename(out_dir)
+        if out_dir.exists():
+            shutil.rmtree(out_dir)
+        stage.rename(out_dir)
+    finally:
+        shutil.rmtree(holder, ignore_errors=True)
 
 
 def to_jsonable(value):

@@ -30,3 +30,36 @@ def progress_bar(description: str, total: int | None, unit: str = "") -> Iterato
         yield lambda n=1: progress.advance(task, n)
         if total is None:
             progress.update(task, total=1, completed=1)
+
+
+class _Counts:
+    def __init__(self, update) -> None:
+        self.frames = 0
+        self.episodes = 0
+        self.collisions = 0
+        self._update = update
+
+    def step(self, frames: int) -> None:
+        self.frames += frames
+        self._update(self)
+
+    def finish(self, termination: str) -> None:
+        self.episodes += 1
+        self.collisions += termination == "collision"
+        self._update(self)
+
+
+@contextlib.contextmanager
+def collection_progress(description: str, episodes: int) -> Iterator[_Counts]:
+    """A bar over episodes that also shows frames and collisions so far."""
+    if os.environ.get("SAFEGIL_QUIET") == "1":
+        yield _Counts(lambda counts: None)
+        return
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    columns = [TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("episodes"),
+               TextColumn("{task.fields[frames]:,} frames, {task.fields[collisions]} collisions"),
+               TimeElapsedColumn()]
+    with Progress(*columns) as progress:
+        task = progress.add_task(description, total=episodes, frames=0, collisions=0)
+        yield _Counts(lambda c: progress.update(task, completed=c.episodes, frames=c.frames, collisions=c.collisions))

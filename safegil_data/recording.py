@@ -73,3 +73,74 @@ def record_verification(path: Path, scene: Scene, positions: np.ndarray, d_hj: n
     rec.flush()
     rec.disconnect()
     return path
+
+
+# Collection recordings: one subtree per episode, the same layout in every dataset, so a guided and a vanilla
+# recording opened together (`safegil view DIR_A DIR_B`) show the same views side by side in the viewer.
+EPISODES = "episodes"
+FRAME_TIMELINE = "frame_index"
+TIME_TIMELINE = "time_s"
+TRAJECTORY_RGB = (255, 140, 0)
+ROBOT_RGB = (30, 30, 30)
+RAY_RGB = (60, 180, 75)
+DISTURBANCE_RGB = (214, 39, 40)
+
+
+def episode_path(index: int) -> str:
+    return f"{EPISODES}/ep_{index:06d}"
+
+
+class CollectionRecorder:
+    """Streams every episode of a collection to an .rrd file: scene, trajectory, rays, disturbance, margin."""
+
+    def __init__(self, path: Path, recording_id: str, control_names: tuple[str, ...], first_episode: int = 0,
+                 compare_episodes: int = 4) -> None:
+        rr, rrb = _rerun()
+        self._rr = rr
+        self.control_names = control_names
+        shown = [episode_path(first_episode + i) for i in range(compare_episodes)]
+        views = [rrb.Vertical(
+            rrb.Spatial2DView(name=f"{p.split('/')[-1]} world", origin=f"{p}/world"),
+            rrb.TimeSeriesView(name="safety margin l(x) (m)", origin=f"{p}/plots/safety_margin"),
+            rrb.TimeSeriesView(name="disturbance", origin=f"{p}/plots/disturbance"),
+        ) for p in shown]
+        blueprint = rrb.Blueprint(rrb.Horizontal(*views), collapse_panels=False)
+        self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
+        self.rec.save(str(path), default_blueprint=blueprint)
+
+    def add_episode(self, index: int, scene: Scene, dt: float, state: np.ndarray, safety_margin: np.ndarray,
+                    disturbance: np.ndarray, action: np.ndarray, ray_angles: np.ndarray, ray_ranges: np.ndarray,
+                    disturbance_vectors: np.ndarray, termination: str) -> None:
+        """state (T, nx) with positions first; ray_angles, ray_ranges (T, R); disturbance_vectors (T, 2)."""
+        rr, rec = self._rr, self.rec
+        root = episode_path(index)
+        length = len(state)
+        frames = np.arange(length)
+        times = [rr.TimeColumn(FRAME_TIMELINE, sequence=frames), rr.TimeColumn(TIME_TIMELINE, duration=frames * dt)]
+        positions = state[:, :2]
+        _log_obstacles(rec, rr, f"{root}/world/obstacles", scene)
+        rec.log(f"{root}/world/trajectory", rr.LineStrips2D([positions], colors=[TRAJECTORY_RGB], radii=0.02),
+                static=True)
+        rec.log(f"{root}/summary", rr.TextDocument(f"episode {index}: {termination}, {length} frames"), static=True)
+        rec.send_columns(f"{root}/world/robot", indexes=times,
+                         columns=rr.Points2D.columns(positions=positions, radii=[0.08] * length,
+                                                     colors=[ROBOT_RGB] * length))
+        rec.send_columns(f"{root}/world/disturbance", indexes=times,
+                         columns=rr.Arrows2D.columns(origins=positions, vectors=disturbance_vectors,
+                                                     colors=[DISTURBANCE_RGB] * length))
+        rays = ray_ranges.shape[1]
+        ends = positions[:, None, :] + ray_ranges[..., None] * np.stack((np.cos(ray_angles), np.sin(ray_angles)), -1)
+        strips = np.stack((np.repeat(positions[:, None, :], rays, axis=1), ends), axis=2)  # (T, R, 2, 2)
+        rec.send_columns(f"{root}/world/rays", indexes=times,
+                         columns=rr.LineStrips2D.columns(strips=strips.reshape(-1, 2, 2)).partition([rays] * length))
+        rec.send_columns(f"{root}/plots/safety_margin", indexes=times,
+                         columns=rr.Scalars.columns(scalars=safety_margin.astype(np.float64)))
+        for i, name in enumerate(self.control_names):
+            rec.send_columns(f"{root}/plots/disturbance/{name}", indexes=times,
+                             columns=rr.Scalars.columns(scalars=disturbance[:, i].astype(np.float64)))
+            rec.send_columns(f"{root}/plots/action/{name}", indexes=times,
+                             columns=rr.Scalars.columns(scalars=action[:, i].astype(np.float64)))
+
+    def close(self) -> None:
+        self.rec.flush()
+        self.rec.disconnect()

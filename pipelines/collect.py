@@ -1,0 +1,142 @@
+"""Stage `collect`: guided (MPC-SafeGIL) or baseline demonstrations as a LeRobot v3.0 dataset, with a recording."""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated
+
+import torch
+import typer
+
+from pipelines._cli import one_line_errors
+from safegil_data.card import write_card
+from safegil_data.collection import CollectionConfig, Episode, collect
+from safegil_data.dataset import DatasetWriter
+from safegil_data.errors import SafegilError
+from safegil_data.injectors import injector_names
+from safegil_data.mppi import MPPIConfig
+from safegil_data.outputs import staged_output, write_json
+from safegil_data.progress import collection_progress
+from safegil_data.registry import make_system
+from safegil_data.systems.task import TaskSystem
+
+SAFEGIL_DIR = "safegil"  # inside the dataset root: resolved config, recording, collection summary
+RECORDING = "recording.rrd"
+
+
+@dataclass(frozen=True)
+class CollectConfig:
+    out_dir: Path  # the dataset root
+    collection: CollectionConfig
+    repo_id: str | None = None  # default local/<system>_<method>
+    record: bool = True  # write the Rerun recording
+    fast_write: bool = True  # skip lerobot's image-embedding pass (state-only data; same files)
+    overwrite: bool = False
+
+    @property
+    def resolved_repo_id(self) -> str:
+        return self.repo_id or f"local/{self.collection.system}_{self.collection.method.replace('-', '_')}"
+
+
+def run(config: CollectConfig) -> Path:
+    resolved = config.collection.resolved()
+    system: TaskSystem = make_system(config.collection.system)
+    summary = {"terminations": {"collision": 0, "success": 0, "timeout": 0}, "frames": 0, "episodes": 0}
+    with staged_output(config.out_dir, overwrite=config.overwrite, create=False) as root:
+        writer = DatasetWriter(root, config.resolved_repo_id, system, resolved.task, fast=config.fast_write)
+        started = time.perf_counter()  # after lerobot's import (5 s), which is not collection work
+        recorder = None
+        try:
+            (root / SAFEGIL_DIR).mkdir()
+            if config.record:
+                from safegil_data.recording import CollectionRecorder
+
+                recorder = CollectionRecorder(root / SAFEGIL_DIR / RECORDING, config.resolved_repo_id,
+                                              system.control_names)
+
+            def on_episode(episode: Episode) -> None:
+                writer.add(episode)
+                summary["frames"] += episode.length
+                summary["episodes"] += 1
+                summary["terminations"][episode.termination] += 1
+                if recorder is not None:
+                    _record(recorder, system, episode)
+
+            label = f"collect {config.collection.system} / {config.collection.method}"
+            with collection_progress(label, config.collection.episodes) as counts:
+                collect(config.collection, on_episode=on_episode, on_step=counts.step, on_finish=counts.finish)
+        finally:
+            writer.close()
+            if recorder is not None:
+                recorder.close()
+        seconds = time.perf_counter() - started
+        summary.update(seconds=seconds, frames_per_s=summary["frames"] / seconds)
+        write_json(root / SAFEGIL_DIR / "config.json", {**resolved.to_dict(), "repo_id": config.resolved_repo_id,
+                                                        "system": system.describe(), "fps": writer.fps})
+        write_json(root / SAFEGIL_DIR / "summary.json", summary)
+        write_card(root, config.resolved_repo_id, system, resolved, summary)
+    return config.out_dir
+
+
+def _record(recorder, system: TaskSystem, episode: Episode) -> None:
+    x = torch.from_numpy(episode.state)
+    rays = system.ray_angles(x).numpy()  # (T, R)
+    ranges = episode.observation[:, : rays.shape[1]]  # the range readings lead the observation
+    arrows = system.disturbance_vector(x, torch.from_numpy(episode.disturbance)).numpy()
+    recorder.add_episode(episode.index, episode.scene, system.dt, episode.state, episode.safety_margin,
+                         episode.disturbance, episode.action, rays, ranges, arrows, episode.termination)
+
+
+@one_line_errors
+def collect_command(
+    system: Annotated[str, typer.Option(help="System: quadrotor or unicycle.")],
+    method: Annotated[str, typer.Option(help=f"Injector: {', '.join(injector_names())}.")],
+    episodes: Annotated[int, typer.Option(help="Number of demonstrations.")],
+    out: Annotated[Path, typer.Option("--out", help="Dataset root to create (LeRobot v3.0).")],
+    seed: Annotated[int, typer.Option(help="Collection seed; each episode gets its own spawned seed.")] = 0,
+    scene: Annotated[Path | None, typer.Option(help="Scene JSON fixing every episode's scene; default: sampled.")
+                     ] = None,
+    d_bar_max: Annotated[float | None, typer.Option(help="d_bar_max as a fraction of u_bar; default: the preset.")
+                         ] = None,
+    samples: Annotated[int | None, typer.Option("--samples", "-N", help="Adversary samples; default: preset.")
+                       ] = None,
+    horizon: Annotated[int | None, typer.Option("--horizon", "-H", help="Adversary horizon, steps; default: preset.")
+                       ] = None,
+    top_k: Annotated[int | None, typer.Option("--top-k", "-K", help="Adversary top K; default: preset.")] = None,
+    temperature: Annotated[float | None, typer.Option(help="Adversary lambda (m); default: preset.")] = None,
+    max_steps: Annotated[int | None, typer.Option(help="Episode timeout in steps; default: preset.")] = None,
+    batch_size: Annotated[int, typer.Option(help="Episodes simulated side by side.")] = 128,
+    device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
+    compile: Annotated[bool, typer.Option(help="torch.compile the adversary's rollout (~40 s once).")] = False,
+    record: Annotated[bool, typer.Option(help="Write the Rerun recording (safegil/recording.rrd).")] = True,
+    repo_id: Annotated[str | None, typer.Option(help="Dataset repo id; default local/<system>_<method>.")] = None,
+    overwrite: Annotated[bool, typer.Option(help="Replace an existing dataset directory.")] = False,
+) -> None:
+    """Collect demonstrations (paper Algorithm 1) into a LeRobot dataset: the expert's label is `action`."""
+    system_obj = make_system(system)
+    if not isinstance(system_obj, TaskSystem):
+        raise SafegilError(f"system {system!r} has no task to demonstrate; choose one of: quadrotor, unicycle")
+    adversary = None
+    if any(v is not None for v in (samples, horizon, top_k, temperature)):
+        base = system_obj.preset.adversary
+        adversary = MPPIConfig(num_samples=samples or base.num_samples, horizon=horizon or base.horizon,
+                               top_k=top_k or base.top_k, temperature=temperature or base.temperature)
+    collection = CollectionConfig(system=system, method=method, episodes=episodes, seed=seed, scene=scene,
+                                  d_bar_max_fraction=d_bar_max, adversary=adversary, max_steps=max_steps,
+                                  batch_size=batch_size, device=device, compile=compile)
+    if scene is not None:
+        from safegil_data.scenes import load_scene
+
+        load_scene(scene)  # fail before any work on a malformed file
+    path = run(CollectConfig(out_dir=out, collection=collection, repo_id=repo_id, record=record,
+                             overwrite=overwrite))
+    summary = json.loads((path / SAFEGIL_DIR / "summary.json").read_text())
+    t = summary["terminations"]
+    typer.echo(f"{summary['episodes']} episodes, {summary['frames']:,} frames in {summary['seconds']:.1f} s "
+               f"({summary['frames_per_s']:,.0f} frames/s): {t['success']} success, {t['collision']} collision, "
+               f"{t['timeout']} timeout")
+    typer.echo(f"wrote {path} (LeRobot v3.0); recording: safegil view {path}")
+

@@ -1,0 +1,79 @@
+"""The dataset card (README.md with YAML front matter, as the Hugging Face hub shows it)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from safegil_data.systems.task import TaskSystem
+
+_METHODS = {
+    "none": "vanilla expert demonstrations (behavior-cloning baseline)",
+    "gaussian": "expert demonstrations with Gaussian action noise, N(0, (d_bar_max/2)^2) clipped to +-d_bar_max",
+    "uniform": "expert demonstrations with uniform action noise, U(-d_bar_max, d_bar_max)",
+    "mpc-safegil": "MPC-SafeGIL: expert demonstrations under the MPPI adversarial disturbance",
+}
+
+
+def write_card(root: Path, repo_id: str, system: TaskSystem, resolved, summary: dict) -> Path:
+    config = resolved.config
+    t = summary["terminations"]
+    front = "\n".join([
+        "---", "license: apache-2.0", "task_categories:", "- robotics", "tags:", "- LeRobot", "- safegil",
+        "- mpc-safegil", "- imitation-learning", "- safety", f"- {system.name}", f"- {config.method}",
+        "configs:", "- config_name: default", "  data_files: data/*/*.parquet", "---"])
+    hyper = {
+        "system": system.name, "method": config.method, "episodes": config.episodes, "seed": config.seed,
+        "d_bar_max_fraction_of_u_bar": resolved.d_bar_max_fraction,
+        "adversary_mppi": resolved.adversary.to_dict() if config.method == "mpc-safegil" else None,
+        "expert_mpc": resolved.expert.__dict__, "max_steps": resolved.max_steps,
+        "scene": "fixed: " + str(config.scene) if config.scene else "sampled per episode",
+    }
+    body = f"""
+# {repo_id}
+
+{_METHODS[config.method].capitalize()} for the `{system.name}` system, made with safegil (an
+implementation of MPC-SafeGIL, Qiu, Ciftci and Bansal: *Safety-Aware Imitation Learning via MPC-Guided
+Disturbance Injection*).
+
+- **Task:** {resolved.task}.
+- **Episodes:** {summary['episodes']} ({t['success']} success, {t['collision']} collision, {t['timeout']} timeout),
+  **frames:** {summary['frames']:,} at {round(1 / system.dt)} fps.
+- **How it was made:** at every step a privileged sampling-based MPC expert (full state and scene) chooses
+  `action`; the injector adds a disturbance; the system steps with `applied_action = clip(action + disturbance)`.
+  The label is the expert's action, not the applied one, so the data teaches recoveries.
+
+## Features
+
+| key | meaning |
+|---|---|
+| `observation.state` | the policy's observation: {', '.join(system.observation_names[:3])}, ... ({system.n_obs} values) |
+| `observation.environment_state` | the full simulator state: {', '.join(system.state_names)} |
+| `action` | the expert's label pi*(x_t): {', '.join(system.control_names)} |
+| `disturbance` | the injected disturbance d_t |
+| `applied_action` | clip(pi*(x_t) + d_t), what the system executed |
+| `safety_margin` | l(x_t), signed distance to the nearest obstacle (m), negative inside |
+| `disturbance_bound` | d_bar used at the step (MPC-SafeGIL samples it from U(0, d_bar_max)) |
+
+Per-episode metadata (seed, termination, obstacles, scene, minimum margin) are extra columns `safegil/*` of
+`meta/episodes`; read them with `safegil_data.dataset.read_episode_metadata(root)`.
+
+## Hyperparameters
+
+```json
+{json.dumps(hyper, indent=2)}
+```
+
+The full resolved configuration is `safegil/config.json`; a Rerun recording of every episode is
+`safegil/recording.rrd` (`safegil view <dataset>`).
+
+## Loading
+
+```python
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+ds = LeRobotDataset("{repo_id}", root="<this directory>")
+```
+"""
+    path = root / "README.md"
+    path.write_text(front + "\n" + body)
+    return path

@@ -1,0 +1,216 @@
+"""Algorithm 1 of the paper, vectorized over episodes: guided (or baseline) demonstrations with the expert's labels.
+
+Per step and episode: d* from the injector (for MPC-SafeGIL with d_bar ~ U(0, d_bar_max) from the episode's
+generator), the applied action clip(pi*(x_t) + d*), and the recorded label pi*(x_t). Episodes end on collision
+(l(x) <= 0), success or timeout. All active episodes share one expert call and one injector call per step.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from safegil_data.errors import SafegilError
+from safegil_data.expert import SamplingMPCExpert
+from safegil_data.injectors import injector_names, make_injector
+from safegil_data.mppi import MPPIConfig
+from safegil_data.registry import make_system
+from safegil_data.scenes import Scene, SceneBatch, load_scene
+from safegil_data.systems.task import ExpertConfig, TaskSystem
+
+TERMINATIONS = ("collision", "success", "timeout")
+
+
+@dataclass(frozen=True)
+class CollectionConfig:
+    system: str  # registered system name
+    method: str  # injector: none, gaussian, uniform, mpc-safegil
+    episodes: int
+    seed: int = 0
+    scene: Path | None = None  # fixes the scene of every episode; None = sampled per episode
+    d_bar_max_fraction: float | None = None  # d_bar_max / u_bar; None = the system's preset
+    adversary: MPPIConfig | None = None  # None = the system's preset (N, H, K of the paper)
+    expert: ExpertConfig | None = None  # None = the system's preset
+    max_steps: int | None = None  # episode timeout in steps; None = the preset
+    batch_size: int = 128  # episodes simulated side by side
+    device: str = "cpu"
+    compile: bool = False  # torch.compile the adversary's rollout
+
+    def __post_init__(self) -> None:
+        system = make_system(self.system)  # validates the name
+        if not isinstance(system, TaskSystem):
+            raise SafegilError(f"system {self.system!r} has no task to demonstrate; choose one of: quadrotor, unicycle")
+        if self.method not in injector_names():
+            raise SafegilError(f"unknown method {self.method!r}; choose one of: {', '.join(injector_names())}")
+        if self.episodes < 1:
+            raise SafegilError(f"episodes={self.episodes} must be >= 1")
+        if self.d_bar_max_fraction is not None and not 0 <= self.d_bar_max_fraction < 1:
+            raise SafegilError(f"d_bar_max={self.d_bar_max_fraction} x u_bar must be in [0, 1): the expert needs "
+                               "room, |w| <= u_bar - d_bar")
+        if self.max_steps is not None and self.max_steps < 1:
+            raise SafegilError(f"max_steps={self.max_steps} must be >= 1")
+        if self.batch_size < 1:
+            raise SafegilError(f"batch_size={self.batch_size} must be >= 1")
+        if self.device not in ("cpu", "cuda"):
+            raise SafegilError(f"device={self.device!r} must be cpu or cuda")
+
+    def resolved(self) -> ResolvedCollection:
+        system: TaskSystem = make_system(self.system)
+        preset = system.preset
+        return ResolvedCollection(
+            config=self,
+            d_bar_max_fraction=preset.d_bar_max_fraction if self.d_bar_max_fraction is None
+            else self.d_bar_max_fraction,
+            adversary=self.adversary or preset.adversary,
+            expert=self.expert or preset.expert,
+            max_steps=self.max_steps or preset.max_steps,
+            task=preset.task,
+        )
+
+
+@dataclass(frozen=True)
+class ResolvedCollection:
+    config: CollectionConfig
+    d_bar_max_fraction: float
+    adversary: MPPIConfig
+    expert: ExpertConfig
+    max_steps: int
+    task: str
+
+    def to_dict(self) -> dict:
+        out = asdict(self)
+        out["config"]["scene"] = None if self.config.scene is None else str(self.config.scene)
+        return out
+
+
+@dataclass
+class Episode:
+    index: int
+    seed: int  # the episode's own seed, spawned from the collection seed
+    scene: Scene
+    termination: str  # collision, success or timeout
+    observation: np.ndarray  # (T, n_obs) the policy's input
+    state: np.ndarray  # (T, nx) the full simulator state
+    action: np.ndarray  # (T, nu) the expert's label pi*(x_t)
+    disturbance: np.ndarray  # (T, nu)
+    applied_action: np.ndarray  # (T, nu) clip(pi* + d*)
+    safety_margin: np.ndarray  # (T,) l(x_t), meters
+    disturbance_bound: np.ndarray  # (T, nu) d_bar used at the step
+    final_state: np.ndarray  # (nx,) the state after the last step
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def length(self) -> int:
+        return len(self.action)
+
+
+def episode_seeds(seed: int, episodes: int) -> list[int]:
+    """One independent 63-bit seed per episode (numpy SeedSequence spawning)."""
+    children = np.random.SeedSequence(seed).spawn(episodes)
+    return [int(c.generate_state(1, np.uint64)[0] >> np.uint64(1)) for c in children]
+
+
+class _EpisodeRandom:
+    """The streams of one episode: scene and start (numpy), expert noise, injector draws (torch)."""
+
+    def __init__(self, seed: int) -> None:
+        scene_ss, expert_ss, injector_ss = np.random.SeedSequence(seed).spawn(3)
+        self.numpy = np.random.default_rng(scene_ss)
+        self.expert = torch.Generator().manual_seed(int(expert_ss.generate_state(1, np.uint64)[0] >> np.uint64(1)))
+        self.injector = torch.Generator().manual_seed(int(injector_ss.generate_state(1, np.uint64)[0] >> np.uint64(1)))
+
+
+def collect(config: CollectionConfig, on_episode: Callable[[Episode], None] | None = None,
+            on_step: Callable[[int], None] | None = None,
+            on_finish: Callable[[str], None] | None = None) -> list[Episode]:
+    """Run the collection.
+
+    Callbacks: ``on_step(frames)`` after each step, ``on_finish(termination)`` as each episode ends, and
+    ``on_episode(episode)`` with finished episodes in index order (the deterministic write order).
+    """
+    resolved = config.resolved()
+    system: TaskSystem = make_system(config.system)
+    fixed_scene = load_scene(config.scene) if config.scene is not None else None
+    device = torch.device(config.device)
+    d_bar_max = resolved.d_bar_max_fraction * system.u_half_range  # (nu,)
+    options = {"mppi": resolved.adversary, "compile": config.compile} if config.method == "mpc-safegil" else {}
+    injector = make_injector(config.method, system, d_bar_max, device, **options)
+    expert = SamplingMPCExpert(system, resolved.expert, device)
+    seeds = episode_seeds(config.seed, config.episodes)
+    episodes: list[Episode] = []
+    for lo in range(0, config.episodes, config.batch_size):
+        wave = list(range(lo, min(lo + config.batch_size, config.episodes)))
+        for episode in _run_wave(system, expert, injector, resolved, wave, seeds, fixed_scene, device, on_step,
+                                 on_finish):
+            episodes.append(episode)
+            if on_episode is not None:
+                on_episode(episode)
+    return episodes
+
+
+def _run_wave(system: TaskSystem, expert: SamplingMPCExpert, injector, resolved: ResolvedCollection,
+              wave: list[int], seeds: list[int], fixed_scene: Scene | None, device: torch.device,
+              on_step: Callable[[int], None] | None, on_finish: Callable[[str], None] | None) -> list[Episode]:
+    randoms = [_EpisodeRandom(seeds[i]) for i in wave]
+    scene_list = [fixed_scene if fixed_scene is not None else system.sample_scene(r.numpy) for r in randoms]
+    starts = np.stack([system.sample_start(r.numpy, s) for r, s in zip(randoms, scene_list, strict=True)])
+    task_all = system.task_batch(scene_list, device)  # goals (E, 2) and cost-to-go fields
+    scenes_all = SceneBatch.from_scenes(scene_list, device=device)
+    count, steps = len(wave), resolved.max_steps
+    buffers = {
+        "observation": np.zeros((count, steps, system.n_obs), np.float32),
+        "state": np.zeros((count, steps, system.nx), np.float32),
+        "action": np.zeros((count, steps, system.nu), np.float32),
+        "disturbance": np.zeros((count, steps, system.nu), np.float32),
+        "applied_action": np.zeros((count, steps, system.nu), np.float32),
+        "safety_margin": np.zeros((count, steps), np.float32),
+        "disturbance_bound": np.zeros((count, steps, system.nu), np.float32),
+    }
+    lengths = np.zeros(count, np.int64)
+    termination = [""] * count
+    final = np.zeros((count, system.nx), np.float32)
+
+    active = torch.arange(count, device=device)  # (A,) wave positions still running
+    x = torch.from_numpy(starts).to(device)  # (A, nx)
+    plan = expert.initial_plan(count)  # (A, H, nu)
+    inj_state = injector.initial_state(count)
+    for t in range(steps):
+        rows = active.tolist()
+        scenes = scenes_all.index(active)
+        task = task_all.index(active)
+        obs = system.observe(x, scenes, task.goals)  # (A, n_obs)
+        margin = system.margin(x[:, None, :], scenes)[:, 0]  # (A,)
+        label, plan = expert.act(x, scenes, task, plan, [randoms[i].expert for i in rows])  # (A, nu)
+        d, bound, inj_state = injector.disturb(x, scenes, [randoms[i].injector for i in rows], inj_state)
+        applied = system.clip_control(label + d)  # (A, nu)
+        for key, value in (("observation", obs), ("state", x), ("action", label), ("disturbance", d),
+                           ("applied_action", applied), ("disturbance_bound", bound)):
+            buffers[key][rows, t] = value.cpu().numpy()
+        buffers["safety_margin"][rows, t] = margin.cpu().numpy()
+        x = system.step(x, applied)  # (A, nx)
+        collided = system.margin(x[:, None, :], scenes)[:, 0] <= 0  # (A,)
+        succeeded = system.success(x, task.goals) & ~collided  # (A,)
+        done = collided | succeeded | (t + 1 >= steps)  # (A,)
+        if on_step is not None:
+            on_step(len(rows))
+        if bool(done.any()):
+            x_np = x.cpu().numpy()
+            for j in torch.nonzero(done)[:, 0].tolist():
+                i = rows[j]
+                lengths[i] = t + 1
+                final[i] = x_np[j]
+                termination[i] = "collision" if collided[j] else "success" if succeeded[j] else "timeout"
+                if on_finish is not None:
+                    on_finish(termination[i])
+            keep = torch.nonzero(~done)[:, 0]  # (A',)
+            active, x, plan = active[keep], x[keep], plan[keep]
+            inj_state = None if inj_state is None else inj_state[keep]
+        if active.numel() == 0:
+            break
+    return [Episode(index=wave[i], seed=seeds[wave[i]], scene=scene_list[i], termination=termination[i],
+                    **{k: v[i, : lengths[i]].copy() for k, v in buffers.items()}, final_state=final[i])
+            for i in range(count)]

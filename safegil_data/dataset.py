@@ -1,0 +1,162 @@
+"""Demonstrations as LeRobot v3.0 datasets: features, the fast state-only write path, metadata, reading back.
+
+Writing goes through lerobot's own ``LeRobotDataset.create`` / ``save_episode`` / ``finalize``. Its per-episode
+path runs an image-embedding pass (a per-row ``datasets.map``) even when a dataset has no image; for state-only
+datasets that pass is the identity, so it is skipped (``state_only_fast_path``); ``tests/test_dataset.py``
+checks that both routes write the same files.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import os
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+
+import numpy as np
+
+from safegil_data.collection import Episode
+from safegil_data.systems.task import TaskSystem
+
+EPISODE_PREFIX = "safegil/"  # extra columns of meta/episodes/*.parquet
+FRAME_FEATURES = ("observation.state", "observation.environment_state", "action", "disturbance",
+                  "applied_action", "safety_margin", "disturbance_bound")
+
+
+def quiet_lerobot() -> None:
+    """Offline, and without the torchcodec/FFmpeg traceback lerobot logs at import: safegil stores no video."""
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    logging.getLogger("lerobot.utils.import_utils").setLevel(logging.ERROR)
+
+
+def features_for(system: TaskSystem) -> dict:
+    controls = list(system.control_names)
+    return {
+        "observation.state": {"dtype": "float32", "shape": (system.n_obs,), "names": list(system.observation_names)},
+        "observation.environment_state": {"dtype": "float32", "shape": (system.nx,),
+                                          "names": list(system.state_names)},
+        "action": {"dtype": "float32", "shape": (system.nu,), "names": controls},
+        "disturbance": {"dtype": "float32", "shape": (system.nu,), "names": controls},
+        "applied_action": {"dtype": "float32", "shape": (system.nu,), "names": controls},
+        "safety_margin": {"dtype": "float32", "shape": (1,), "names": ["l_m"]},
+        "disturbance_bound": {"dtype": "float32", "shape": (system.nu,), "names": controls},
+    }
+
+
+def fps_of(system: TaskSystem) -> int:
+    fps = round(1.0 / system.dt)
+    if abs(fps * system.dt - 1.0) > 1e-6:
+        raise ValueError(f"{system.name}: dt={system.dt} s is not 1/integer; LeRobot needs an integer fps")
+    return fps
+
+
+@contextlib.contextmanager
+def state_only_fast_path(features: dict) -> Iterator[None]:
+    """Skip lerobot's image-embedding pass while writing a dataset without image or video features."""
+    import lerobot.datasets.dataset_writer as writer
+
+    if any(ft["dtype"] in ("image", "video") for ft in features.values()):
+        yield
+        return
+    original = writer.embed_images
+    writer.embed_images = lambda dataset: dataset
+    try:
+        yield
+    finally:
+        writer.embed_images = original
+
+
+def episode_metadata(episode: Episode) -> dict:
+    """The extra per-episode columns (one schema for every episode)."""
+    return {
+        f"{EPISODE_PREFIX}seed": int(episode.seed),
+        f"{EPISODE_PREFIX}termination": episode.termination,
+        f"{EPISODE_PREFIX}obstacles": json.dumps([[o.x, o.y, o.radius] for o in episode.scene.obstacles]),
+        f"{EPISODE_PREFIX}scene": json.dumps(episode.scene.to_dict()),
+        f"{EPISODE_PREFIX}min_safety_margin_m": float(episode.safety_margin.min()),
+        f"{EPISODE_PREFIX}final_state": json.dumps([float(v) for v in episode.final_state]),
+    }
+
+
+def episode_buffer(episode: Episode, episode_index: int, fps: int, task: str) -> dict:
+    length = episode.length
+    return {
+        "size": length, "task": [task] * length, "episode_index": episode_index,
+        "frame_index": np.arange(length), "timestamp": (np.arange(length) / fps).astype(np.float32),
+        "index": np.zeros(length, np.int64), "task_index": np.zeros(length, np.int64),  # set by lerobot
+        "observation.state": episode.observation, "observation.environment_state": episode.state,
+        "action": episode.action, "disturbance": episode.disturbance, "applied_action": episode.applied_action,
+        "safety_margin": episode.safety_margin.reshape(length, 1), "disturbance_bound": episode.disturbance_bound,
+    }
+
+
+class DatasetWriter:
+    """Streams finished episodes into a new LeRobot dataset at ``root`` (which must not exist yet)."""
+
+    def __init__(self, root: Path, repo_id: str, system: TaskSystem, task: str, *, fast: bool = True) -> None:
+        quiet_lerobot()
+        from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+        self.features = features_for(system)
+        self.fps = fps_of(system)
+        self.task = task
+        self._fast = state_only_fast_path(self.features) if fast else contextlib.nullcontext()
+        self._fast.__enter__()
+        self.dataset = LeRobotDataset.create(repo_id=repo_id, fps=self.fps, features=self.features, root=root,
+                                             robot_type=system.name, use_videos=False)
+        self._pending: dict = {}
+        original = self.dataset.meta.save_episode
+
+        def save_with_metadata(episode_index, episode_length, episode_tasks, episode_stats, metadata):
+            return original(episode_index, episode_length, episode_tasks, episode_stats,
+                            {**metadata, **self._pending})
+
+        self.dataset.meta.save_episode = save_with_metadata
+        self.count = 0
+
+    def add(self, episode: Episode) -> None:
+        self._pending = episode_metadata(episode)
+        self.dataset.save_episode(episode_data=episode_buffer(episode, self.count, self.fps, self.task))
+        self.count += 1
+
+    def close(self) -> None:
+        try:
+            self.dataset.finalize()
+        finally:
+            self._fast.__exit__(None, None, None)
+
+
+def write_episodes(root: Path, repo_id: str, system: TaskSystem, task: str, episodes: Iterable[Episode], *,
+                   fast: bool = True) -> Path:
+    writer = DatasetWriter(root, repo_id, system, task, fast=fast)
+    try:
+        for episode in episodes:
+            writer.add(episode)
+    finally:
+        writer.close()
+    return root
+
+
+def read_episode_metadata(root: str | Path):
+    """One row per episode: index, length, and the safegil columns (seed, termination, obstacles, ...)."""
+    import pandas as pd
+
+    files = sorted(Path(root, "meta", "episodes").glob("*/*.parquet"))
+    if not files:
+        raise FileNotFoundError(f"{root} has no meta/episodes parquet: not a finalized LeRobot dataset")
+    frame = pd.concat([pd.read_parquet(f) for f in files], ignore_index=True)
+    keep = ["episode_index", "length"] + [c for c in frame.columns if c.startswith(EPISODE_PREFIX)]
+    out = frame[keep].rename(columns=lambda c: c.removeprefix(EPISODE_PREFIX))
+    for column in ("obstacles", "scene", "final_state"):
+        out[column] = out[column].map(json.loads)
+    return out.sort_values("episode_index").reset_index(drop=True)
+
+
+def read_frames(root: str | Path):
+    """Every frame as a pandas DataFrame (vector features are numpy arrays per cell)."""
+    import pandas as pd
+
+    files = sorted(Path(root, "data").glob("*/*.parquet"))
+    return pd.concat([pd.read_parquet(f) for f in files], ignore_index=True)

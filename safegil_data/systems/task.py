@@ -1,0 +1,119 @@
+"""What a system needs beyond its dynamics to collect demonstrations: scenes, starts, success, sensors, expert."""
+
+from __future__ import annotations
+
+from abc import abstractmethod
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import torch
+
+from safegil_data.errors import SafegilError
+from safegil_data.mppi import MPPIConfig
+from safegil_data.navigation import GridSpec, cost_to_go
+from safegil_data.scenes import Scene, SceneBatch
+from safegil_data.systems.base import System
+
+
+@dataclass(frozen=True)
+class TaskBatch:
+    """Per-episode task data for B episodes: goals (B, 2) m and cost-to-go fields (B, rows, cols) m."""
+
+    goals: torch.Tensor
+    fields: torch.Tensor
+
+    def index(self, rows: torch.Tensor) -> TaskBatch:
+        return TaskBatch(self.goals[rows], self.fields[rows])
+
+
+@dataclass(frozen=True)
+class ExpertConfig:
+    """The privileged sampling-based MPC expert (MPPI minimizing the system's task cost)."""
+
+    num_samples: int = 256  # sampled control sequences per state
+    horizon: int = 20  # steps
+    temperature: float = 0.05  # lambda, in units of the cost
+    noise_std: float = 0.5  # sampling std as a fraction of the control half-range
+
+    def __post_init__(self) -> None:
+        if self.num_samples < 1 or self.horizon < 1:
+            raise SafegilError(f"expert num_samples={self.num_samples} and horizon={self.horizon} must be >= 1")
+        if not (self.temperature > 0 and self.noise_std > 0):
+            raise SafegilError(f"expert temperature={self.temperature} and noise_std={self.noise_std} must be > 0")
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A system's paper hyperparameters for collection."""
+
+    d_bar_max_fraction: float  # d_bar_max = fraction * u_bar (control half-range), per dimension
+    adversary: MPPIConfig
+    expert: ExpertConfig = field(default_factory=ExpertConfig)
+    max_steps: int = 300  # episode timeout, steps
+    task: str = ""  # the LeRobot task string
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+class TaskSystem(System):
+    """A System with a task: scene distribution, start states, success, policy observation and expert cost."""
+
+    observation_names: tuple[str, ...]
+    preset: Preset
+    grid: GridSpec  # the expert's cost-to-go grid
+    collision_buffer_m: float  # the expert keeps this clearance when it can
+
+    def goal_cells(self, x: np.ndarray, y: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """Bool mask of grid cells that count as the goal (default: a 0.3 m disc)."""
+        return np.hypot(x - goal[0], y - goal[1]) <= 0.3
+
+    def task_batch(self, scenes: list[Scene], device: torch.device | str = "cpu") -> TaskBatch:
+        goals = np.stack([self.goal_of(s) for s in scenes])  # (B, 2)
+        fields = np.stack([cost_to_go(s, self.grid, lambda x, y, g=g: self.goal_cells(x, y, g),
+                                      inflate_m=self.collision_buffer_m) for s, g in zip(scenes, goals, strict=True)])
+        return TaskBatch(torch.from_numpy(goals).to(device), torch.from_numpy(fields).to(device))
+
+    @abstractmethod
+    def sample_scene(self, rng: np.random.Generator) -> Scene:
+        """One training scene from the system's distribution."""
+
+    @abstractmethod
+    def sample_start(self, rng: np.random.Generator, scene: Scene) -> np.ndarray:
+        """(nx,) a start state outside the failure set of ``scene``."""
+
+    @abstractmethod
+    def goal_of(self, scene: Scene) -> np.ndarray:
+        """(2,) the goal position (or mark) in meters used by the expert and success."""
+
+    @abstractmethod
+    def success(self, x: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
+        """x (B, nx), goals (B, 2) -> (B,) bool."""
+
+    @abstractmethod
+    def observe(self, x: torch.Tensor, scenes: SceneBatch, goals: torch.Tensor) -> torch.Tensor:
+        """The policy's observation (B, n_obs) from the state (B, nx): sensors, no privileged state."""
+
+    @abstractmethod
+    def expert_cost(self, x0: torch.Tensor, controls: torch.Tensor, scenes: SceneBatch,
+                    task: TaskBatch) -> torch.Tensor:
+        """x0 (B, nx), controls (B, N, H, nu) horizon-major -> task cost (B, N); lower is better."""
+
+    @abstractmethod
+    def ray_angles(self, x: torch.Tensor) -> torch.Tensor:
+        """World-frame directions (B, R) of the range sensor's rays; their ranges lead the observation."""
+
+    ray_max_range_m: float
+
+    @abstractmethod
+    def disturbance_vector(self, x: torch.Tensor, d: torch.Tensor) -> torch.Tensor:
+        """A world-frame arrow (B, 2), meters, showing where a control disturbance d (B, nu) pushes (for viewing)."""
+
+    @property
+    def n_obs(self) -> int:
+        return len(self.observation_names)
+
+    @property
+    def forward_speed_index(self) -> int:
+        """Index in the state of the forward velocity (for the negative-velocity statistics)."""
+        raise NotImplementedError
