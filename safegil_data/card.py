@@ -29,6 +29,7 @@ def write_card(root: Path, repo_id: str, system: TaskSystem, resolved, summary: 
         "expert_mpc": resolved.expert.__dict__, "max_steps": resolved.max_steps,
         "scene": "fixed: " + str(config.scene) if config.scene else "sampled per episode",
     }
+    obs_names = ", ".join(system.observation_names[:3]) + ", ..."
     body = f"""
 # {repo_id}
 
@@ -47,7 +48,7 @@ Disturbance Injection*).
 
 | key | meaning |
 |---|---|
-| `observation.state` | the policy's observation: {', '.join(system.observation_names[:3])}, ... ({system.n_obs} values) |
+| `observation.state` | the policy's observation ({system.n_obs} values): {obs_names} |
 | `observation.environment_state` | the full simulator state: {', '.join(system.state_names)} |
 | `action` | the expert's label pi*(x_t): {', '.join(system.control_names)} |
 | `disturbance` | the injected disturbance d_t |
