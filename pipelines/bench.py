@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import statistics
 import time
 from collections.abc import Callable
@@ -195,3 +196,131 @@ def mppi_command(
     report = json.loads((path / "bench_mppi.json").read_text())
     typer.echo(format_table(report["rows"]))
     typer.echo(f"wrote {path}/bench_mppi.json")
+
+
+@dataclass(frozen=True)
+class CollectBenchConfig:
+    out_dir: Path
+    system: str = "quadrotor"
+    method: str = "mpc-safegil"
+    episodes: int = 80  # the paper's quadrotor demonstration count
+    seed: int = 0
+    compile: bool = False
+    overwrite: bool = False
+
+
+def run_collect(config: CollectBenchConfig) -> Path:
+    """The `collect` stage at the system's paper configuration, timed end to end (writing and recording included)."""
+    from pipelines import collect as collect_stage
+    from safegil_data.collection import CollectionConfig
+
+    collection = CollectionConfig(config.system, config.method, config.episodes, seed=config.seed,
+                                  compile=config.compile)
+    resolved = collection.resolved()
+    with staged_output(config.out_dir, overwrite=config.overwrite) as stage:
+        start = time.perf_counter()
+        collect_stage.run(collect_stage.CollectConfig(out_dir=stage / "dataset", collection=collection))
+        wall = time.perf_counter() - start
+        summary = json.loads((stage / "dataset" / "safegil" / "summary.json").read_text())
+        report = {"system": config.system, "method": config.method, "episodes": config.episodes,
+                  "adversary": resolved.adversary.to_dict(), "expert": to_jsonable(resolved.expert),
+                  "d_bar_max_fraction": resolved.d_bar_max_fraction, "frames": summary["frames"],
+                  "terminations": summary["terminations"], "collect_write_record_s": summary["seconds"],
+                  "frames_per_s": summary["frames_per_s"], "wall_s_including_lerobot_import": wall,
+                  "threads": torch.get_num_threads(), "compile": config.compile}
+        write_json(stage / "bench_collect.json", report)
+    return config.out_dir
+
+
+@dataclass(frozen=True)
+class WriteBenchConfig:
+    out_dir: Path
+    episodes: int = 100
+    frames_per_episode: int = 200
+    seed: int = 0
+    overwrite: bool = False
+
+
+def run_write(config: WriteBenchConfig) -> Path:
+    """Frames/s of the state-only fast path against lerobot's default per-episode path, and a file comparison."""
+    import numpy as np
+    import pandas as pd
+
+    from safegil_data.collection import Episode
+    from safegil_data.dataset import quiet_lerobot, write_episodes
+    from safegil_data.scenes import Obstacle, Scene
+
+    quiet_lerobot()
+    import lerobot.datasets.lerobot_dataset  # noqa: F401  (import time is not write time)
+
+    system = make_system("quadrotor")
+    rng = np.random.default_rng(config.seed)
+    t = config.frames_per_episode
+
+    def random_episode(i: int) -> Episode:
+        def f(*shape):
+            return rng.standard_normal((t, *shape)).astype(np.float32)
+
+        return Episode(i, i, Scene((Obstacle(1.0, 1.0, 0.5),)), "success", f(system.n_obs), f(system.nx),
+                       f(system.nu), f(system.nu), f(system.nu), f(), np.abs(f(system.nu)), f(system.nx)[0])
+
+    episodes = [random_episode(i) for i in range(config.episodes)]
+    frames = config.episodes * t
+    with staged_output(config.out_dir, overwrite=config.overwrite) as stage:
+        timings = {}
+        for name, fast in (("safegil_fast_path", True), ("lerobot_default", False)):
+            start = time.perf_counter()
+            write_episodes(stage / name, "local/bench", system, "bench", episodes, fast=fast)
+            timings[name] = time.perf_counter() - start
+        fast_root, slow_root = stage / "safegil_fast_path", stage / "lerobot_default"
+        files = sorted(str(p.relative_to(fast_root)) for p in fast_root.rglob("*") if p.is_file())
+        identical = files == sorted(str(p.relative_to(slow_root)) for p in slow_root.rglob("*") if p.is_file())
+        for rel in files:
+            a, b = fast_root / rel, slow_root / rel
+            same = (pd.read_parquet(a).equals(pd.read_parquet(b)) if rel.endswith(".parquet")
+                    else a.read_bytes() == b.read_bytes())
+            identical &= same
+        report = {"episodes": config.episodes, "frames": frames, "files_compared": files,
+                  "identical_files": bool(identical),
+                  **{f"{k}_s": v for k, v in timings.items()},
+                  **{f"{k}_frames_per_s": frames / v for k, v in timings.items()}}
+        for name in timings:
+            shutil.rmtree(stage / name)
+        write_json(stage / "bench_write.json", report)
+    return config.out_dir
+
+
+@cli.command("collect")
+@one_line_errors
+def collect_command(
+    out: Annotated[Path, typer.Option("--out", help="Output directory (bench_collect.json and the dataset).")],
+    system: Annotated[str, typer.Option(help="quadrotor or unicycle.")] = "quadrotor",
+    method: Annotated[str, typer.Option(help="Injector.")] = "mpc-safegil",
+    episodes: Annotated[int, typer.Option(help="Demonstrations (paper: 80).")] = 80,
+    compile: Annotated[bool, typer.Option(help="torch.compile the adversary (~40 s once).")] = False,
+    overwrite: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
+) -> None:
+    """Wall time and frames/s of `collect` at the system's paper configuration (default: 80 quadrotor demos)."""
+    path = run_collect(CollectBenchConfig(out_dir=out, system=system, method=method, episodes=episodes,
+                                          compile=compile, overwrite=overwrite))
+    r = json.loads((path / "bench_collect.json").read_text())
+    typer.echo(f"{r['episodes']} {r['system']} episodes ({r['method']}), {r['frames']:,} frames: "
+               f"{r['collect_write_record_s']:.1f} s collect + write + record ({r['frames_per_s']:,.0f} frames/s), "
+               f"{r['wall_s_including_lerobot_import']:.1f} s with lerobot's import")
+
+
+@cli.command("write")
+@one_line_errors
+def write_command(
+    out: Annotated[Path, typer.Option("--out", help="Output directory (bench_write.json).")],
+    episodes: Annotated[int, typer.Option(help="Episodes to write.")] = 100,
+    frames: Annotated[int, typer.Option(help="Frames per episode.")] = 200,
+    overwrite: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
+) -> None:
+    """Dataset writing frames/s: safegil's state-only path vs lerobot's default, checking they write the same."""
+    path = run_write(WriteBenchConfig(out_dir=out, episodes=episodes, frames_per_episode=frames,
+                                      overwrite=overwrite))
+    r = json.loads((path / "bench_write.json").read_text())
+    typer.echo(f"{r['frames']:,} frames: safegil fast path {r['safegil_fast_path_frames_per_s']:,.0f} frames/s, "
+               f"lerobot default {r['lerobot_default_frames_per_s']:,.0f} frames/s; identical files: "
+               f"{r['identical_files']}")

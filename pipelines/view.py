@@ -19,7 +19,7 @@ from safegil_data.errors import SafegilError
 
 @dataclass(frozen=True)
 class ViewConfig:
-    path: Path  # an .rrd file or a directory holding some
+    paths: tuple[Path, ...]  # .rrd files or directories holding some (e.g. a guided and a vanilla dataset)
     spawn: bool | None = None  # None = spawn the viewer only when a display is available
 
 
@@ -44,7 +44,7 @@ def viewer_command(files: list[Path]) -> list[str]:
 
 
 def run(config: ViewConfig) -> Path:
-    files = recordings(config.path)
+    files = [f for p in config.paths for f in recordings(Path(p))]
     command = viewer_command(files)
     spawn = has_display() if config.spawn is None else config.spawn
     if spawn:
@@ -62,8 +62,8 @@ cli_command_help = "Open an artifact's Rerun recordings (.rrd) in the viewer, or
 
 @one_line_errors
 def view_command(
-    path: Annotated[Path, typer.Argument(help="An .rrd file or a directory with recordings.")],
+    paths: Annotated[list[Path], typer.Argument(help="One or more .rrd files or directories with recordings.")],
     spawn: Annotated[bool | None, typer.Option("--spawn/--no-spawn", help="Force or forbid opening the viewer.")
                      ] = None,
 ) -> None:
-    run(ViewConfig(path=path, spawn=spawn))
+    run(ViewConfig(paths=tuple(paths), spawn=spawn))

@@ -1,9 +1,10 @@
 """Demonstrations as LeRobot v3.0 datasets: features, the fast state-only write path, metadata, reading back.
 
 Writing goes through lerobot's own ``LeRobotDataset.create`` / ``save_episode`` / ``finalize``. Its per-episode
-path runs an image-embedding pass (a per-row ``datasets.map``) even when a dataset has no image; for state-only
-datasets that pass is the identity, so it is skipped (``state_only_fast_path``); ``tests/test_dataset.py``
-checks that both routes write the same files.
+path spends most of its time on work a state-only dataset does not need: an image-embedding pass, a content
+hash of each episode's temporary table, and a DataFrame lookup of the task index for every frame. The fast
+path skips or memoizes those three (``state_only_fast_path``, ``DatasetWriter(fast=True)``);
+``tests/test_dataset.py`` and ``safegil bench write`` check that both routes write the same files.
 """
 
 from __future__ import annotations
@@ -54,18 +55,27 @@ def fps_of(system: TaskSystem) -> int:
 
 @contextlib.contextmanager
 def state_only_fast_path(features: dict) -> Iterator[None]:
-    """Skip lerobot's image-embedding pass while writing a dataset without image or video features."""
+    """Skip two passes of lerobot's per-episode write that do nothing for a state-only dataset.
+
+    - ``embed_images``: a per-row ``datasets.map`` that embeds image bytes; without images it is the identity.
+    - the content hash (dill pickling of the whole table) that ``datasets.Dataset`` computes as the cache
+      fingerprint of each episode's temporary dataset; nothing is cached, and nothing of it reaches the files,
+      so a random fingerprint (what ``datasets`` uses for unhashable transforms) serves.
+    """
+    import datasets.arrow_dataset as arrow_dataset
     import lerobot.datasets.dataset_writer as writer
+    from datasets.fingerprint import generate_random_fingerprint
 
     if any(ft["dtype"] in ("image", "video") for ft in features.values()):
         yield
         return
-    original = writer.embed_images
+    originals = writer.embed_images, arrow_dataset.generate_fingerprint
     writer.embed_images = lambda dataset: dataset
+    arrow_dataset.generate_fingerprint = lambda dataset: generate_random_fingerprint()
     try:
         yield
     finally:
-        writer.embed_images = original
+        writer.embed_images, arrow_dataset.generate_fingerprint = originals
 
 
 def episode_metadata(episode: Episode) -> dict:
@@ -114,6 +124,19 @@ class DatasetWriter:
                             {**metadata, **self._pending})
 
         self.dataset.meta.save_episode = save_with_metadata
+        if fast:
+            # lerobot looks the task index up in a DataFrame once per frame; an index never changes once assigned.
+            lookup, known = self.dataset.meta.get_task_index, {}
+
+            def task_index(task: str):
+                if task not in known:
+                    index = lookup(task)
+                    if index is None:
+                        return None
+                    known[task] = index
+                return known[task]
+
+            self.dataset.meta.get_task_index = task_index
         self.count = 0
 
     def add(self, episode: Episode) -> None:

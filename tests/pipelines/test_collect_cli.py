@@ -1,0 +1,97 @@
+"""collect, inspect and view end to end at tiny sizes."""
+
+import json
+
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from pipelines.cli import app
+
+runner = CliRunner()
+TINY = ["collect", "--system", "unicycle", "--episodes", "2", "--samples", "32", "--horizon", "8", "--top-k", "4"]
+
+
+def invoke(*args):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+@pytest.fixture(scope="module")
+def pair(tmp_path_factory):
+    base = tmp_path_factory.mktemp("c")
+    for method in ("mpc-safegil", "none"):
+        result = invoke(*TINY, "--method", method, "--out", base / method)
+        assert result.exit_code == 0, result.output
+    return base
+
+
+def test_collect_writes_a_complete_dataset(pair):
+    root = pair / "mpc-safegil"
+    card = (root / "README.md").read_text()
+    assert card.startswith("---\n") and "LeRobot" in card and '"num_samples": 32' in card
+    config = json.loads((root / "safegil" / "config.json").read_text())
+    assert config["config"]["method"] == "mpc-safegil" and config["adversary"]["horizon"] == 8
+    assert (root / "safegil" / "recording.rrd").stat().st_size > 10_000
+    info = json.loads((root / "meta" / "info.json").read_text())
+    assert info["total_episodes"] == 2 and info["codebase_version"] == "v3.0"
+    assert not list(pair.glob(".*partial*"))
+
+
+def test_same_command_twice_gives_identical_frames(pair, tmp_path):
+    again = tmp_path / "again"
+    assert invoke(*TINY, "--method", "mpc-safegil", "--out", again).exit_code == 0
+    a = pd.read_parquet(pair / "mpc-safegil" / "data" / "chunk-000" / "file-000.parquet")
+    b = pd.read_parquet(again / "data" / "chunk-000" / "file-000.parquet")
+    assert a.equals(b)
+
+
+def test_bad_inputs_are_one_line_errors_and_write_nothing(pair, tmp_path):
+    bad_scene = tmp_path / "bad.json"
+    bad_scene.write_text('{"obstacles": [{"x": 1, "y": 2, "radius": "big"}]}')
+    cases = [
+        (["--method", "none", "--system", "boat"], "unknown system 'boat'"),
+        (["--method", "chaos"], "unknown method 'chaos'"),
+        (["--method", "mpc-safegil", "--d-bar-max", "1.2"], "d_bar_max=1.2 x u_bar must be in [0, 1)"),
+        (["--method", "none", "--scene", bad_scene], "radius='big'"),
+    ]
+    for extra, fragment in cases:
+        result = invoke(*TINY, *extra, "--out", tmp_path / "o")
+        assert result.exit_code == 2, result.output
+        assert result.output.strip().splitlines()[-1].startswith("error: ") and fragment in result.output
+        assert not (tmp_path / "o").exists()
+    existing = invoke(*TINY, "--method", "none", "--out", pair / "none")
+    assert existing.exit_code == 2 and "already exists; pass --overwrite" in existing.output
+
+
+def test_an_interrupted_collection_leaves_nothing_that_looks_complete(tmp_path, monkeypatch):
+    import pipelines.collect as stage
+
+    def interrupted(config, on_episode=None, on_step=None, on_finish=None):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(stage, "collect", interrupted)
+    result = invoke(*TINY, "--method", "none", "--out", tmp_path / "ds")
+    assert result.exit_code == 130
+    assert not (tmp_path / "ds").exists() and list(tmp_path.iterdir()) == []
+
+
+def test_inspect_compares_guided_and_vanilla(pair, tmp_path):
+    out = tmp_path / "inspect"
+    result = invoke("inspect", pair / "mpc-safegil", "--against", pair / "none", "--out", out)
+    assert result.exit_code == 0, result.output
+    stats = json.loads((out / "inspect.json").read_text())["datasets"]
+    assert [s["method"] for s in stats] == ["mpc-safegil", "none"]
+    for s in stats:
+        assert s["episodes"] == 2 and 0 <= s["fraction_frames_near_obstacle"] <= 1
+        assert "negative_forward_velocity" in s and sum(s["terminations"].values()) == 2
+    assert (out / "inspect.png").stat().st_size > 20_000
+
+
+def test_inspect_rejects_a_directory_that_is_no_dataset(tmp_path):
+    result = invoke("inspect", tmp_path, "--out", tmp_path / "o")
+    assert result.exit_code == 2 and "is not a LeRobot dataset" in result.output
+
+
+def test_view_finds_the_collection_recording(pair):
+    result = invoke("view", pair / "none", "--no-spawn")
+    assert result.exit_code == 0 and "recording.rrd" in result.output
