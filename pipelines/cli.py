@@ -6,7 +6,7 @@ import os
 
 import typer
 
-from pipelines import bench, collect, inspect, verify, view
+from pipelines import bench, collect, evaluate, inspect, train, verify, view
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")  # the hub is never contacted unless a push is asked for
 
@@ -14,6 +14,8 @@ app = typer.Typer(no_args_is_help=True, add_completion=False, pretty_exceptions_
                   help="MPC-SafeGIL: safety-guided demonstrations for imitation learning, as LeRobot datasets.")
 app.command("collect")(collect.collect_command)
 app.command("inspect")(inspect.inspect_command)
+app.command("train")(train.train_command)
+app.command("eval")(evaluate.eval_command)
 app.add_typer(verify.cli, name="verify")
 app.add_typer(bench.cli, name="bench")
 app.command("view", help=view.cli_command_help)(view.view_command)

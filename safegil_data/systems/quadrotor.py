@@ -119,6 +119,13 @@ class PlanarQuadrotor(TaskSystem):
                 return np.array([0.0, y, self.start_speed_m_s, 0.0], np.float32)
         raise RuntimeError("no clear start on the line px = 0")  # pragma: no cover - needs a wall of cylinders
 
+    def evaluation_starts(self, scene: Scene, count: int) -> np.ndarray:
+        low, high = scene.extra.get("start_y_range", (0.5, 4.5))
+        starts = np.zeros((count, self.nx), np.float32)
+        starts[:, 1] = np.linspace(low, high, count)
+        starts[:, 2] = self.start_speed_m_s
+        return starts
+
     def goal_of(self, scene: Scene) -> np.ndarray:
         return np.asarray(scene.goal if scene.goal is not None else (MARK_X_M, 2.5), np.float32)[:2]
 

@@ -100,6 +100,10 @@ class TaskSystem(System):
         """x0 (B, nx), controls (B, N, H, nu) horizon-major -> task cost (B, N); lower is better."""
 
     @abstractmethod
+    def evaluation_starts(self, scene: Scene, count: int) -> np.ndarray:
+        """(count, nx) the paper's protocol: equally spaced lateral starts (scene key ``start_y_range``)."""
+
+    @abstractmethod
     def ray_angles(self, x: torch.Tensor) -> torch.Tensor:
         """World-frame directions (B, R) of the range sensor's rays; their ranges lead the observation."""
 

@@ -100,6 +100,12 @@ class Unicycle(TaskSystem):
         x[: len(start[:3])] = start[:3]
         return x
 
+    def evaluation_starts(self, scene: Scene, count: int) -> np.ndarray:
+        low, high = scene.extra.get("start_y_range", (-2.0, 2.0))
+        starts = np.zeros((count, self.nx), np.float32)
+        starts[:, 1] = np.linspace(low, high, count)
+        return starts
+
     def goal_of(self, scene: Scene) -> np.ndarray:
         return np.asarray(scene.goal if scene.goal is not None else (10.0, 0.0), np.float32)[:2]
 

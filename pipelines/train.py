@@ -1,0 +1,127 @@
+"""Stage `train`: MLP behavior cloning through lerobot's own training loop, one run per seed."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from pipelines._cli import one_line_errors
+from safegil_data.errors import SafegilError
+from safegil_data.outputs import staged_output, to_jsonable, write_json
+
+CHECKPOINT = Path("checkpoints") / "last" / "pretrained_model"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    dataset: Path  # a dataset made by `safegil collect`
+    out_dir: Path  # one lerobot run per seed under out_dir/seed_<s>
+    seeds: tuple[int, ...] = (0,)
+    steps: int = 3000  # optimizer steps
+    batch_size: int = 256
+    lr: float = 1e-3
+    hidden_dims: tuple[int, ...] = (64, 64, 64)
+    activation: str = "tanh"
+    device: str = "cpu"
+    log_freq: int = 500
+    num_workers: int = 0  # lerobot data-loader workers; each costs ~10 s to start, worth it for long runs
+    overwrite: bool = False
+    extra: dict = field(default_factory=dict)  # more SafegilMLPConfig fields
+
+    def __post_init__(self) -> None:
+        if not (self.dataset / "meta" / "info.json").is_file():
+            raise SafegilError(f"dataset {str(self.dataset)!r} is not a LeRobot dataset (no meta/info.json)")
+        if not self.seeds:
+            raise SafegilError("give at least one seed")
+        if self.steps < 1 or self.batch_size < 1:
+            raise SafegilError(f"steps={self.steps} and batch_size={self.batch_size} must be >= 1")
+        if not self.lr > 0:
+            raise SafegilError(f"lr={self.lr} must be > 0")
+
+
+def dataset_system(dataset: Path) -> str:
+    config = dataset / "safegil" / "config.json"
+    if config.is_file():
+        return json.loads(config.read_text())["config"]["system"]
+    return json.loads((dataset / "meta" / "info.json").read_text()).get("robot_type") or ""
+
+
+def train_one(config: TrainConfig, seed: int, output_dir: Path) -> Path:
+    """lerobot's `train` with the safegil_mlp plugin; returns the final pretrained_model directory."""
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    from lerobot.configs.default import DatasetConfig
+    from lerobot.configs.train import TrainPipelineConfig
+    from lerobot.scripts.lerobot_train import train
+
+    import policies  # noqa: F401  (registers the plugin)
+    from policies.configuration_safegil_mlp import SafegilMLPConfig
+
+    repo_id = json.loads((config.dataset / "safegil" / "config.json").read_text()).get("repo_id", "local/data") \
+        if (config.dataset / "safegil" / "config.json").is_file() else "local/data"
+    policy = SafegilMLPConfig(device=config.device, push_to_hub=False, hidden_dims=list(config.hidden_dims),
+                              activation=config.activation, optimizer_lr=config.lr,
+                              system=dataset_system(config.dataset), **config.extra)
+    train(TrainPipelineConfig(
+        dataset=DatasetConfig(repo_id=repo_id, root=str(config.dataset)), policy=policy,
+        output_dir=output_dir, steps=config.steps, batch_size=config.batch_size, num_workers=config.num_workers,
+        log_freq=config.log_freq, save_freq=config.steps, seed=seed))
+    return output_dir / CHECKPOINT
+
+
+def run(config: TrainConfig) -> Path:
+    timings = {}
+    with staged_output(config.out_dir, overwrite=config.overwrite) as stage:
+        for seed in config.seeds:
+            start = time.perf_counter()
+            train_one(config, seed, stage / f"seed_{seed}")
+            timings[f"seed_{seed}"] = time.perf_counter() - start
+        write_json(stage / "train.json", {"config": to_jsonable(config), "system": dataset_system(config.dataset),
+                                          "checkpoints": {f"seed_{s}": str(Path(f"seed_{s}") / CHECKPOINT)
+                                                          for s in config.seeds},
+                                          "seconds": timings})
+    return config.out_dir
+
+
+def checkpoints(train_dir: Path) -> list[Path]:
+    """The final pretrained_model of every seed of a `safegil train` output (or the path itself)."""
+    if (train_dir / "config.json").is_file() and (train_dir / "model.safetensors").is_file():
+        return [train_dir]
+    found = sorted(train_dir.glob(f"seed_*/{CHECKPOINT}"))
+    if not found:
+        raise SafegilError(f"no checkpoint in {str(train_dir)!r}: expected a pretrained_model directory or the "
+                           "output of `safegil train`")
+    return found
+
+
+@one_line_errors
+def train_command(
+    dataset: Annotated[Path, typer.Option(help="Dataset made by `safegil collect`.")],
+    out: Annotated[Path, typer.Option("--out", help="Output directory: seed_<s>/ lerobot runs and train.json.")],
+    seed: Annotated[int, typer.Option(help="Training seed.")] = 0,
+    seeds: Annotated[str | None, typer.Option(help="Comma-separated seeds (overrides --seed), e.g. 0,1,2.")] = None,
+    steps: Annotated[int, typer.Option(help="Optimizer steps.")] = 3000,
+    batch_size: Annotated[int, typer.Option(help="Batch size (frames).")] = 256,
+    lr: Annotated[float, typer.Option(help="Adam learning rate.")] = 1e-3,
+    hidden: Annotated[str, typer.Option(help="Hidden layer sizes, comma-separated.")] = "64,64,64",
+    activation: Annotated[str, typer.Option(help="tanh, relu, gelu or elu.")] = "tanh",
+    device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
+    num_workers: Annotated[int, typer.Option(help="Data-loader worker processes (0 = in the main process).")] = 0,
+    overwrite: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
+) -> None:
+    """Behavior cloning of the expert's labels with lerobot's training loop (the safegil_mlp plugin)."""
+    try:
+        seed_list = tuple(int(s) for s in seeds.split(",")) if seeds else (seed,)
+        dims = tuple(int(h) for h in hidden.split(","))
+    except ValueError:
+        raise SafegilError(f"--seeds={seeds!r} and --hidden={hidden!r} must be comma-separated integers") from None
+    path = run(TrainConfig(dataset=dataset, out_dir=out, seeds=seed_list, steps=steps, batch_size=batch_size,
+                           lr=lr, hidden_dims=dims, activation=activation, device=device, num_workers=num_workers,
+                           overwrite=overwrite))
+    for ckpt in checkpoints(path):
+        typer.echo(f"checkpoint: {ckpt}")

@@ -1,0 +1,161 @@
+"""Closed-loop evaluation: batched rollouts of a policy (or the expert) from the paper's starts in a test scene."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+import torch
+
+from safegil_data.errors import SafegilError
+from safegil_data.expert import SamplingMPCExpert
+from safegil_data.scenes import Scene, SceneBatch
+from safegil_data.systems.task import TaskBatch, TaskSystem
+
+
+class Controller(Protocol):
+    def __call__(self, x: torch.Tensor, obs: torch.Tensor, scenes: SceneBatch, task: TaskBatch) -> torch.Tensor:
+        """x (B, nx) privileged state, obs (B, n_obs) sensors -> control (B, nu)."""
+
+
+class PolicyController:
+    """A lerobot checkpoint of the safegil_mlp plugin; sees only the observation."""
+
+    def __init__(self, checkpoint: Path, system: TaskSystem, device: str = "cpu") -> None:
+        from lerobot.policies.factory import make_pre_post_processors
+
+        import policies  # noqa: F401  (registers the plugin)
+        from policies.modeling_safegil_mlp import SafegilMLPPolicy
+
+        if not (checkpoint / "config.json").is_file():
+            raise SafegilError(f"checkpoint {str(checkpoint)!r} has no config.json: not a pretrained_model directory")
+        self.policy = SafegilMLPPolicy.from_pretrained(checkpoint).to(device).eval()
+        trained_on = self.policy.config.system
+        if trained_on and trained_on != system.name:
+            raise SafegilError(f"checkpoint {str(checkpoint)!r} was trained on system {trained_on!r}, "
+                               f"not {system.name!r}")
+        width = self.policy.config.input_features["observation.state"].shape[0]
+        if width != system.n_obs:
+            raise SafegilError(f"checkpoint expects {width} observation values; {system.name} gives {system.n_obs}")
+        self.pre, self.post = make_pre_post_processors(self.policy.config, pretrained_path=str(checkpoint))
+        self.system = system
+
+    @torch.no_grad()
+    def __call__(self, x, obs, scenes, task):
+        action = self.post(self.policy.select_action(self.pre({"observation.state": obs})))  # (B, nu)
+        return self.system.clip_control(action.to(x.device))
+
+
+class ExpertController:
+    """The privileged MPC expert as the reference row; each rollout has its own generator."""
+
+    def __init__(self, system: TaskSystem, batch: int, seed: int, device: str = "cpu") -> None:
+        self.expert = SamplingMPCExpert(system, system.preset.expert, device)
+        self.generators = [torch.Generator().manual_seed(seed * 100_003 + i) for i in range(batch)]
+        self.plan = self.expert.initial_plan(batch)
+        self.rows = torch.arange(batch)
+
+    def select(self, rows: torch.Tensor) -> None:
+        self.rows = rows
+
+    def __call__(self, x, obs, scenes, task):
+        plan = self.plan[self.rows]
+        action, plan = self.expert.act(x, scenes, task, plan, [self.generators[i] for i in self.rows.tolist()])
+        self.plan[self.rows] = plan
+        return action
+
+
+class PredictiveSafetyFilter:
+    """Sec. IV-C: keep the nominal control unless an H-step closed-loop rollout of it predicts a collision;
+    then use the safe MPC (the expert) instead. Counts how often it overrides."""
+
+    def __init__(self, system: TaskSystem, nominal: Controller, fallback: ExpertController, horizon: int) -> None:
+        if horizon < 1:
+            raise SafegilError(f"safety filter horizon={horizon} must be >= 1 step")
+        self.system, self.nominal, self.fallback, self.horizon = system, nominal, fallback, horizon
+        self.decisions = 0
+        self.overrides = 0
+
+    def select(self, rows: torch.Tensor) -> None:
+        self.fallback.select(rows)
+
+    def __call__(self, x, obs, scenes, task):
+        u = self.nominal(x, obs, scenes, task)  # (B, nu)
+        pred, worst = x, torch.full((x.shape[0],), float("inf"), device=x.device)
+        step_u = u
+        for _ in range(self.horizon):  # the nominal policy in closed loop on the model
+            pred = self.system.step(pred, step_u)  # (B, nx)
+            worst = torch.minimum(worst, self.system.margin(pred[:, None], scenes)[:, 0])
+            step_u = self.nominal(pred, self.system.observe(pred, scenes, task.goals), scenes, task)
+        unsafe = worst <= 0  # (B,)
+        safe_u = self.fallback(x, obs, scenes, task)  # keeps the fallback's plans warm
+        self.decisions += int(x.shape[0])
+        self.overrides += int(unsafe.sum())
+        return torch.where(unsafe[:, None], safe_u, u)
+
+
+@dataclass
+class Rollouts:
+    outcome: list[str]  # success, collision or timeout per start
+    steps: np.ndarray  # (B,)
+    min_margin: np.ndarray  # (B,) meters
+    distance: np.ndarray  # (B,) meters travelled
+    states: list[np.ndarray]  # per rollout (T + 1, nx)
+    observations: list[np.ndarray]  # per rollout (T, n_obs)
+    actions: list[np.ndarray]  # per rollout (T, nu)
+
+
+def rollout(system: TaskSystem, controller: Controller, starts: np.ndarray, scene: Scene, max_steps: int,
+            device: str = "cpu", sensing=None) -> Rollouts:
+    """Run all starts at once until each collides, succeeds or times out.
+
+    ``sensing(x, scenes, goals) -> (obs, margin)`` replaces the analytic sensors and margin (MuJoCo scenes).
+    """
+    batch = len(starts)
+    scenes_all = SceneBatch.from_scenes([scene] * batch, device=device)
+    task_all = system.task_batch([scene], device)
+    task_all = TaskBatch(task_all.goals.expand(batch, -1), task_all.fields.expand(batch, -1, -1))
+    x = torch.from_numpy(np.asarray(starts, np.float32)).to(device)  # (A, nx)
+    active = torch.arange(batch, device=device)
+    states = [[s] for s in np.asarray(starts, np.float32)]
+    observations: list[list] = [[] for _ in range(batch)]
+    actions: list[list] = [[] for _ in range(batch)]
+    outcome, steps = [""] * batch, np.zeros(batch, np.int64)
+    min_margin, distance = np.full(batch, np.inf, np.float32), np.zeros(batch, np.float32)
+
+    def sense(x, scenes, task):
+        if sensing is not None:
+            return sensing(x, scenes, task.goals, active)
+        return system.observe(x, scenes, task.goals), system.margin(x[:, None], scenes)[:, 0]
+
+    obs, margin = sense(x, scenes_all, task_all)
+    for t in range(max_steps):
+        rows = active.tolist()
+        scenes, task = scenes_all.index(active), task_all.index(active)
+        if hasattr(controller, "select"):
+            controller.select(active)
+        u = system.clip_control(controller(x, obs, scenes, task))  # (A, nu)
+        nxt = system.step(x, u)  # (A, nx)
+        obs_next, margin_next = sense(nxt, scenes, task)
+        x_np, n_np, o_np, u_np, m_np = (v.cpu().numpy() for v in (x, nxt, obs, u, margin_next))
+        for j, i in enumerate(rows):
+            observations[i].append(o_np[j])
+            actions[i].append(u_np[j])
+            states[i].append(n_np[j])
+            distance[i] += float(np.hypot(*(n_np[j, :2] - x_np[j, :2])))
+            min_margin[i] = min(min_margin[i], float(m_np[j]))
+        collided = margin_next <= 0
+        succeeded = system.success(nxt, task.goals) & ~collided
+        done = collided | succeeded | (t + 1 >= max_steps)
+        for j in torch.nonzero(done)[:, 0].tolist():
+            i = rows[j]
+            outcome[i] = "collision" if collided[j] else "success" if succeeded[j] else "timeout"
+            steps[i] = t + 1
+        keep = torch.nonzero(~done)[:, 0]
+        active, x, obs, margin = active[keep], nxt[keep], obs_next[keep], margin_next[keep]
+        if active.numel() == 0:
+            break
+    return Rollouts(outcome, steps, min_margin, distance, [np.stack(s) for s in states],
+                    [np.stack(o) for o in observations], [np.stack(a) for a in actions])
