@@ -53,6 +53,23 @@ class EvalConfig:
             raise SafegilError(f"policy checkpoint {self.policy!r} does not exist (or pass --policy expert)")
 
 
+def checkpoint_provenance(checkpoint: Path | None) -> dict:
+    """Which data and seed a checkpoint came from: method, number of demonstrations, training seed."""
+    if checkpoint is None:
+        return {"checkpoint": "expert", "method": "expert", "demonstrations": None, "train_seed": None}
+    out = {"checkpoint": str(checkpoint), "method": None, "demonstrations": None, "train_seed": None}
+    train_config = checkpoint / "train_config.json"
+    if train_config.is_file():
+        cfg = json.loads(train_config.read_text())
+        out["train_seed"] = cfg.get("seed")
+        root = Path(cfg.get("dataset", {}).get("root") or "")
+        data_config = root / "safegil" / "config.json"
+        if data_config.is_file():
+            collection = json.loads(data_config.read_text())["config"]
+            out.update(method=collection["method"], demonstrations=collection["episodes"], dataset=str(root))
+    return out
+
+
 def _controller(config: EvalConfig, system: TaskSystem, checkpoint: Path | None):
     if checkpoint is None:
         return ExpertController(system, config.starts, config.seed, config.device)
@@ -107,7 +124,7 @@ def run(config: EvalConfig) -> Path:
         per_checkpoint = []
         for ckpt in ckpts:
             metrics, result = evaluate_one(config, system, scene, ckpt)
-            metrics["checkpoint"] = "expert" if ckpt is None else str(ckpt)
+            metrics.update(checkpoint_provenance(ckpt))
             per_checkpoint.append((metrics, result))
         summary = {k: float(np.mean([m[k] for m, _ in per_checkpoint])) for k in
                    ("success_rate", "collision_rate", "timeout_rate", "mean_min_margin_m", "mean_distance_m")}

@@ -130,7 +130,7 @@ def rollout(system: TaskSystem, controller: Controller, starts: np.ndarray, scen
             return sensing(x, scenes, task.goals, active)
         return system.observe(x, scenes, task.goals), system.margin(x[:, None], scenes)[:, 0]
 
-    obs, margin = sense(x, scenes_all, task_all)
+    obs, _ = sense(x, scenes_all, task_all)
     for t in range(max_steps):
         rows = active.tolist()
         scenes, task = scenes_all.index(active), task_all.index(active)
@@ -154,7 +154,7 @@ def rollout(system: TaskSystem, controller: Controller, starts: np.ndarray, scen
             outcome[i] = "collision" if collided[j] else "success" if succeeded[j] else "timeout"
             steps[i] = t + 1
         keep = torch.nonzero(~done)[:, 0]
-        active, x, obs, margin = active[keep], nxt[keep], obs_next[keep], margin_next[keep]
+        active, x, obs = active[keep], nxt[keep], obs_next[keep]
         if active.numel() == 0:
             break
     return Rollouts(outcome, steps, min_margin, distance, [np.stack(s) for s in states],
