@@ -15,10 +15,13 @@ SYSTEM ?= unicycle
 EPISODES ?= 40
 SEED ?= 0
 
-.PHONY: help setup test demo lint verify bench bench-collect bench-write collect inspect clean
+QUIET_TRAIN ?=
+
+.PHONY: help setup test demo reproduce-quadrotor lint verify bench bench-collect bench-write collect inspect clean
 
 help:
-	@echo "make demo          the pipeline on the embedded default, small and fast (installs first)"
+	@echo "make demo          the whole pipeline on the embedded default, small and fast (installs first)"
+	@echo "make reproduce-quadrotor  the paper-scale quadrotor study with its report"
 	@echo "make test          the test suite (installs first)"
 	@echo "make setup         create $(VENV) with uv from uv.lock"
 	@echo "make verify        MPPI vs HJ on the Dubins car at the paper's settings -> $(OUT)/verify"
@@ -39,17 +42,44 @@ $(BIN)/safegil: pyproject.toml uv.lock
 test: setup
 	SAFEGIL_QUIET=1 $(BIN)/pytest -q
 
+DEMO := $(OUT)/demo
+DEMO_STEPS ?= 1500
+
 demo: setup
-	$(BIN)/safegil verify dubins --out $(OUT)/demo/verify --device $(DEVICE) --overwrite
-	$(BIN)/safegil collect --system unicycle --method mpc-safegil --episodes 20 --out $(OUT)/demo/data/guided --overwrite
-	$(BIN)/safegil collect --system unicycle --method none --episodes 20 --out $(OUT)/demo/data/vanilla --overwrite
-	$(BIN)/safegil inspect $(OUT)/demo/data/guided --against $(OUT)/demo/data/vanilla --out $(OUT)/demo/inspect --overwrite
+	$(BIN)/safegil verify dubins --out $(DEMO)/verify --n-states 20000 --device $(DEVICE) --overwrite
+	$(BIN)/safegil collect --system unicycle --method mpc-safegil --episodes 40 --out $(DEMO)/data/guided --overwrite
+	$(BIN)/safegil collect --system unicycle --method none --episodes 40 --out $(DEMO)/data/vanilla --overwrite
+	$(BIN)/safegil inspect $(DEMO)/data/guided --against $(DEMO)/data/vanilla --out $(DEMO)/inspect --overwrite
+	$(BIN)/safegil train --dataset $(DEMO)/data/guided --out $(DEMO)/train/guided --steps $(DEMO_STEPS) --overwrite $(QUIET_TRAIN)
+	$(BIN)/safegil train --dataset $(DEMO)/data/vanilla --out $(DEMO)/train/vanilla --steps $(DEMO_STEPS) --overwrite $(QUIET_TRAIN)
+	$(BIN)/safegil eval --policy $(DEMO)/train/guided --system unicycle --starts 20 --out $(DEMO)/runs/guided --overwrite
+	$(BIN)/safegil eval --policy $(DEMO)/train/vanilla --system unicycle --starts 20 --out $(DEMO)/runs/vanilla --overwrite
+	$(BIN)/safegil eval --policy expert --system unicycle --starts 20 --out $(DEMO)/runs/expert --overwrite
+	$(BIN)/safegil report --runs $(DEMO)/runs --out $(DEMO)/report --overwrite
 	@echo
-	@echo "demo outputs in $(OUT)/demo:"
-	@echo "  verify/    MPPI vs HJ: verify.json, verify_slice.png, verify.rrd"
-	@echo "  data/      guided and vanilla LeRobot datasets (each with safegil/recording.rrd)"
-	@echo "  inspect/   inspect.json, inspect.png"
-	@echo "open the recordings: $(BIN)/safegil view $(OUT)/demo/data/guided $(OUT)/demo/data/vanilla"
+	@echo "demo outputs in $(DEMO):"
+	@echo "  verify/    MPPI vs HJ on the Dubins car: verify.json, verify_slice.png, verify.rrd"
+	@echo "  data/      guided and vanilla LeRobot datasets (each with safegil/recording.rrd); inspect/ compares them"
+	@echo "  train/     lerobot checkpoints; runs/ eval metrics.json and eval.rrd"
+	@echo "  report/    report.md, report.png"
+	@echo "recordings: $(BIN)/safegil view $(DEMO)/data/guided $(DEMO)/data/vanilla $(DEMO)/runs"
+
+# The paper-scale quadrotor study (Sec. IV-D): 80 demonstrations, four methods, 5 training seeds, both evaluations.
+REPRO := $(OUT)/reproduce_quadrotor
+REPRO_SEEDS ?= 0,1,2,3,4
+REPRO_STEPS ?= 2000
+METHODS := none mpc-safegil gaussian uniform
+
+reproduce-quadrotor: setup
+	for m in $(METHODS); do \
+	  $(BIN)/safegil collect --system quadrotor --method $$m --episodes 80 --seed $(SEED) --out $(REPRO)/data/$$m --overwrite --no-record && \
+	  $(BIN)/safegil train --dataset $(REPRO)/data/$$m --out $(REPRO)/train/$$m --seeds $(REPRO_SEEDS) --steps $(REPRO_STEPS) --overwrite $(QUIET_TRAIN) && \
+	  for d in model mujoco; do \
+	    $(BIN)/safegil eval --policy $(REPRO)/train/$$m --system quadrotor --starts 100 --dynamics $$d --out $(REPRO)/runs/$$d/$$m --overwrite || exit 1; \
+	  done || exit 1; \
+	done
+	for d in model mujoco; do $(BIN)/safegil eval --policy expert --system quadrotor --starts 100 --dynamics $$d --out $(REPRO)/runs/$$d/expert --overwrite; done
+	$(BIN)/safegil report --runs $(REPRO)/runs --out $(REPRO)/report --overwrite
 
 verify: setup
 	$(BIN)/safegil verify dubins --out $(OUT)/verify --device $(DEVICE) --overwrite

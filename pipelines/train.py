@@ -92,6 +92,8 @@ def checkpoints(train_dir: Path) -> list[Path]:
     """The final pretrained_model of every seed of a `safegil train` output (or the path itself)."""
     if (train_dir / "config.json").is_file() and (train_dir / "model.safetensors").is_file():
         return [train_dir]
+    if (train_dir / CHECKPOINT).is_dir():  # one seed's lerobot run
+        return [train_dir / CHECKPOINT]
     found = sorted(train_dir.glob(f"seed_*/{CHECKPOINT}"))
     if not found:
         raise SafegilError(f"no checkpoint in {str(train_dir)!r}: expected a pretrained_model directory or the "

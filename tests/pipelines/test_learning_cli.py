@@ -1,0 +1,111 @@
+"""train -> eval -> report end to end at tiny sizes, through the CLI."""
+
+import json
+
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from pipelines.cli import app
+
+runner = CliRunner()
+
+
+def invoke(*args):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    base = tmp_path_factory.mktemp("learn")
+    result = invoke("collect", "--system", "quadrotor", "--method", "none", "--episodes", "4", "--out",
+                    base / "data", "--no-record")
+    assert result.exit_code == 0, result.output
+    result = invoke("train", "--dataset", base / "data", "--out", base / "train", "--seeds", "0,1", "--steps", "60",
+                    "--batch-size", "32")
+    assert result.exit_code == 0, result.output
+    return base
+
+
+def test_train_leaves_lerobot_checkpoints_that_load(trained):
+    from lerobot.policies.factory import make_pre_post_processors
+
+    from policies.modeling_safegil_mlp import SafegilMLPPolicy
+
+    for seed in (0, 1):
+        ckpt = trained / "train" / f"seed_{seed}" / "checkpoints" / "last" / "pretrained_model"
+        policy = SafegilMLPPolicy.from_pretrained(ckpt)
+        pre, post = make_pre_post_processors(policy.config, pretrained_path=str(ckpt))
+        action = post(policy.select_action(pre({"observation.state": torch.zeros(3, 10)})))
+        assert action.shape == (3, 2) and policy.config.system == "quadrotor"
+    assert json.loads((trained / "train" / "train.json").read_text())["system"] == "quadrotor"
+
+
+def test_a_few_lerobot_steps_lower_the_loss(trained):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    from lerobot.policies.factory import make_pre_post_processors
+
+    from policies.modeling_safegil_mlp import SafegilMLPPolicy
+
+    ckpt = trained / "train" / "seed_0" / "checkpoints" / "last" / "pretrained_model"
+    policy = SafegilMLPPolicy.from_pretrained(ckpt)
+    pre, _ = make_pre_post_processors(policy.config, pretrained_path=str(ckpt))
+    ds = LeRobotDataset("local/quadrotor_none", root=trained / "data")
+    frames = [ds[i] for i in range(0, len(ds), 3)]
+    batch = pre({"observation.state": torch.stack([f["observation.state"] for f in frames]),
+                 "action": torch.stack([f["action"] for f in frames])})
+    torch.manual_seed(0)
+    untrained = SafegilMLPPolicy(policy.config)
+    with torch.no_grad():
+        before, _ = untrained.forward(batch)
+        after, _ = policy.forward(batch)
+    assert after < 0.7 * before, (before, after)
+
+
+def test_eval_and_report(trained):
+    for name, policy in (("bc", trained / "train"), ("expert", "expert")):
+        result = invoke("eval", "--policy", policy, "--system", "quadrotor", "--starts", "4", "--max-steps", "60",
+                        "--out", trained / "runs" / name)
+        assert result.exit_code == 0, result.output
+    metrics = json.loads((trained / "runs" / "bc" / "metrics.json").read_text())
+    assert metrics["n_episodes"] == 4 and metrics["n_checkpoints"] == 2
+    assert abs(metrics["success_rate"] + metrics["collision_rate"] + metrics["timeout_rate"] - 1) < 1e-9
+    assert {c["method"] for c in metrics["checkpoints"]} == {"none"} and len(metrics["per_start"]) == 4
+    assert (trained / "runs" / "bc" / "eval.rrd").stat().st_size > 10_000
+    result = invoke("report", "--runs", trained / "runs", "--out", trained / "report")
+    assert result.exit_code == 0, result.output
+    table = (trained / "report" / "report.md").read_text()
+    assert "| quadrotor | model | no | BC | 4 | 2 |" in table and "expert" in table
+    assert (trained / "report" / "report.png").stat().st_size > 20_000
+
+
+def test_eval_with_mujoco_scene_and_safety_filter(trained):
+    result = invoke("eval", "--policy", trained / "train" / "seed_0", "--system", "quadrotor", "--starts", "3",
+                    "--max-steps", "40", "--dynamics", "mujoco", "--safety-filter", "--no-record",
+                    "--out", trained / "filtered")
+    assert result.exit_code == 0, result.output
+    metrics = json.loads((trained / "filtered" / "metrics.json").read_text())
+    assert 0 <= metrics["safety_filter_override_rate"] <= 1 and metrics["config"]["dynamics"] == "mujoco"
+
+
+def test_bad_eval_inputs(trained, tmp_path):
+    bad_scene = tmp_path / "bad.json"
+    bad_scene.write_text("not json")
+    cases = [
+        (["--policy", tmp_path / "missing", "--system", "quadrotor"], "does not exist"),
+        (["--policy", trained / "train", "--system", "unicycle"], "trained on system 'quadrotor', not 'unicycle'"),
+        (["--policy", "expert", "--system", "quadrotor", "--scene", bad_scene], "is not valid JSON"),
+        (["--policy", "expert", "--system", "quadrotor", "--dynamics", "isaac"], "dynamics='isaac'"),
+        (["--policy", tmp_path, "--system", "quadrotor"], "no checkpoint in"),
+    ]
+    for extra, fragment in cases:
+        result = invoke("eval", *extra, "--starts", "2", "--out", tmp_path / "o")
+        assert result.exit_code == 2, (extra, result.output)
+        errors = [line for line in result.output.splitlines() if line.startswith("error: ")]
+        assert len(errors) == 1 and fragment in errors[0], result.output
+        assert not (tmp_path / "o").exists()
+
+
+def test_train_rejects_a_directory_that_is_no_dataset(tmp_path):
+    result = invoke("train", "--dataset", tmp_path, "--out", tmp_path / "t")
+    assert result.exit_code == 2 and "is not a LeRobot dataset" in result.output

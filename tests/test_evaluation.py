@@ -1,0 +1,66 @@
+import numpy as np
+import torch
+
+from safegil_data.evaluation import ExpertController, PredictiveSafetyFilter, rollout
+from safegil_data.mujoco_scene import ROBOT_RADIUS_M, MujocoScene
+from safegil_data.registry import make_system
+from safegil_data.scenes import Obstacle, Scene, SceneBatch, load_scene
+
+
+def straight(x, obs, scenes, task):
+    """Level attitude: the quadrotor keeps flying straight at its start speed."""
+    return torch.zeros(x.shape[0], 2)
+
+
+WALL_AHEAD = Scene((Obstacle(1.5, 2.5, 0.5),), bounds=((-0.5, 5.5), (0.0, 5.0)), goal=(4.0, 2.5),
+                   extra={"start_y_range": [2.3, 2.7]})
+EASY = Scene((Obstacle(2.5, 4.5, 0.3),), bounds=((-0.5, 5.5), (0.0, 5.0)), goal=(4.0, 2.5),
+             extra={"start_y_range": [1.0, 3.0]})
+
+
+def test_a_policy_flying_into_an_obstacle_collides():
+    system = make_system("quadrotor")
+    result = rollout(system, straight, system.evaluation_starts(WALL_AHEAD, 3), WALL_AHEAD, max_steps=100)
+    assert result.outcome == ["collision"] * 3
+    assert (result.min_margin <= 0).all() and (result.steps < 40).all()
+
+
+def test_the_expert_succeeds_on_an_easy_scene():
+    system = make_system("quadrotor")
+    starts = system.evaluation_starts(EASY, 5)
+    result = rollout(system, ExpertController(system, 5, seed=0), starts, EASY, max_steps=200)
+    assert result.outcome == ["success"] * 5
+    assert (result.distance > 3.9).all()
+
+
+def test_the_safety_filter_prevents_the_collision_of_a_plain_policy():
+    system = make_system("quadrotor")
+    starts = system.evaluation_starts(WALL_AHEAD, 3)
+    filtered = PredictiveSafetyFilter(system, straight, ExpertController(system, 3, seed=0), horizon=15)
+    result = rollout(system, filtered, starts, WALL_AHEAD, max_steps=150)
+    assert "collision" not in result.outcome
+    assert 0 < filtered.overrides < filtered.decisions  # it intervenes, but not always
+
+
+def test_mujoco_sensors_and_contacts_agree_with_the_model():
+    # Rangefinders vs the analytic ray cast, contacts vs l(x) <= robot radius, on random poses of both test scenes.
+    rng = np.random.default_rng(0)
+    for name in ("quadrotor", "unicycle"):
+        system = make_system(name)
+        from pipelines.evaluate import default_test_scene
+
+        scene = load_scene(default_test_scene(name))
+        world = MujocoScene(scene, system)
+        (x0, x1), (y0, y1) = scene.bounds
+        x = np.zeros((400, system.nx), np.float32)
+        x[:, 0], x[:, 1] = rng.uniform(x0, x1, 400), rng.uniform(y0, y1, 400)
+        if name == "unicycle":
+            x[:, 2] = rng.uniform(-np.pi, np.pi, 400)
+        ranges, contact = world.sense(x[:, :2], x[:, 2] if name == "unicycle" else np.zeros(400))
+        scenes = SceneBatch.from_scenes([scene] * 400)
+        xt = torch.from_numpy(x)
+        analytic = system.observe(xt, scenes, torch.zeros(400, 2))[:, : ranges.shape[1]].numpy()
+        margin = system.margin(xt[:, None], scenes)[:, 0].numpy()
+        outside = margin > 2 * ROBOT_RADIUS_M
+        assert np.abs(ranges - analytic)[outside].max() < 1e-3  # meters
+        assert (contact == (margin <= ROBOT_RADIUS_M)).all() and contact.any() and not contact.all()
