@@ -84,13 +84,13 @@ def evaluate_one(config: EvalConfig, system: TaskSystem, scene, checkpoint: Path
     controller = _controller(config, system, checkpoint)
     starts = system.evaluation_starts(scene, config.starts)
     max_steps = config.max_steps or system.preset.max_steps
-    sensing = None
+    plant = None
     if config.dynamics == "mujoco":
-        from safegil_data.mujoco_scene import MujocoSensing
+        from safegil_data.mujoco_scene import mujoco_plant
 
-        sensing = MujocoSensing(system, scene, config.starts)
+        plant = mujoco_plant(system, scene, config.starts, seed=config.seed)
     start = time.perf_counter()
-    result = rollout(system, controller, starts, scene, max_steps, config.device, sensing=sensing)
+    result = rollout(system, controller, starts, scene, max_steps, config.device, plant=plant)
     seconds = time.perf_counter() - start
     n = len(result.outcome)
     metrics = {

@@ -107,12 +107,31 @@ class Rollouts:
     actions: list[np.ndarray]  # per rollout (T, nu)
 
 
+class ModelPlant:
+    """The evaluated system is the model the data came from: its dynamics, analytic sensors and margin."""
+
+    def __init__(self, system: TaskSystem) -> None:
+        self.system = system
+
+    def reset(self, starts: np.ndarray) -> None:
+        pass
+
+    def step(self, x: torch.Tensor, u: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
+        return self.system.step(x, u)  # (A, nx)
+
+    def sense(self, x: torch.Tensor, scenes: SceneBatch, goals: torch.Tensor, rows: torch.Tensor):
+        return self.system.observe(x, scenes, goals), self.system.margin(x[:, None], scenes)[:, 0]
+
+
 def rollout(system: TaskSystem, controller: Controller, starts: np.ndarray, scene: Scene, max_steps: int,
-            device: str = "cpu", sensing=None) -> Rollouts:
+            device: str = "cpu", plant=None) -> Rollouts:
     """Run all starts at once until each collides, succeeds or times out.
 
-    ``sensing(x, scenes, goals) -> (obs, margin)`` replaces the analytic sensors and margin (MuJoCo scenes).
+    ``plant`` is what is evaluated: ``step(x, u, rows)`` and ``sense(x, scenes, goals, rows) -> (obs, margin)``;
+    the default is the model itself (``ModelPlant``), MuJoCo plants live in ``safegil_data.mujoco_scene``.
     """
+    plant = plant or ModelPlant(system)
+    plant.reset(np.asarray(starts, np.float32))
     batch = len(starts)
     scenes_all = SceneBatch.from_scenes([scene] * batch, device=device)
     task_all = system.task_batch([scene], device)
@@ -125,20 +144,15 @@ def rollout(system: TaskSystem, controller: Controller, starts: np.ndarray, scen
     outcome, steps = [""] * batch, np.zeros(batch, np.int64)
     min_margin, distance = np.full(batch, np.inf, np.float32), np.zeros(batch, np.float32)
 
-    def sense(x, scenes, task):
-        if sensing is not None:
-            return sensing(x, scenes, task.goals, active)
-        return system.observe(x, scenes, task.goals), system.margin(x[:, None], scenes)[:, 0]
-
-    obs, _ = sense(x, scenes_all, task_all)
+    obs, _ = plant.sense(x, scenes_all, task_all.goals, active)
     for t in range(max_steps):
         rows = active.tolist()
         scenes, task = scenes_all.index(active), task_all.index(active)
         if hasattr(controller, "select"):
             controller.select(active)
         u = system.clip_control(controller(x, obs, scenes, task))  # (A, nu)
-        nxt = system.step(x, u)  # (A, nx)
-        obs_next, margin_next = sense(nxt, scenes, task)
+        nxt = plant.step(x, u, active)  # (A, nx)
+        obs_next, margin_next = plant.sense(nxt, scenes, task.goals, active)
         x_np, n_np, o_np, u_np, m_np = (v.cpu().numpy() for v in (x, nxt, obs, u, margin_next))
         for j, i in enumerate(rows):
             observations[i].append(o_np[j])

@@ -88,20 +88,38 @@ class MujocoScene:
         return ranges, contact
 
 
-class MujocoSensing:
-    """Evaluation sensing through MuJoCo: rangefinder readings replace the analytic rays, contacts decide
-    collision (the margin keeps its magnitude, its sign comes from the contact)."""
+class MujocoScenePlant:
+    """The model's dynamics inside a MuJoCo scene: rangefinder readings replace the analytic rays, contacts
+    decide collision (the margin keeps its magnitude, its sign comes from the contact)."""
 
-    def __init__(self, system: TaskSystem, scene: Scene, batch: int) -> None:
+    def __init__(self, system: TaskSystem, scene: Scene) -> None:
         self.system = system
         self.world = MujocoScene(scene, system)
 
-    def __call__(self, x: torch.Tensor, scenes: SceneBatch, goals: torch.Tensor, rows: torch.Tensor):
+    def reset(self, starts: np.ndarray) -> None:
+        pass
+
+    def step(self, x: torch.Tensor, u: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
+        return self.system.step(x, u)
+
+    def sense(self, x: torch.Tensor, scenes: SceneBatch, goals: torch.Tensor, rows: torch.Tensor):
         x_np = x.cpu().numpy()
         heading = x_np[:, 2] if self.world.rotates else np.zeros(len(x_np), np.float32)
         ranges, contact = self.world.sense(x_np[:, :2], heading)
         analytic = self.system.observe(x, scenes, goals)  # (B, n_obs); its non-range part is kept
         obs = torch.cat((torch.from_numpy(ranges).to(x.device), analytic[:, self.world.rays:]), dim=1)
-        margin = self.system.margin(x[:, None], scenes)[:, 0].abs()  # (B,)
-        contact_t = torch.from_numpy(contact).to(x.device)
-        return obs, torch.where(contact_t, -margin.clamp(min=1e-6), margin.clamp(min=1e-6))
+        return obs, signed_by_contact(self.system.margin(x[:, None], scenes)[:, 0], contact)
+
+
+def signed_by_contact(margin: torch.Tensor, contact: np.ndarray) -> torch.Tensor:
+    magnitude = margin.abs().clamp(min=1e-6)  # (B,)
+    return torch.where(torch.from_numpy(contact).to(margin.device), -magnitude, magnitude)
+
+
+def mujoco_plant(system: TaskSystem, scene: Scene, batch: int, seed: int = 0):
+    """The MuJoCo evaluation of a system: the 6-DoF quadrotor, or the model's dynamics in a MuJoCo scene."""
+    if system.name == "quadrotor":
+        from safegil_data.mujoco_quadrotor import MujocoQuadrotorPlant
+
+        return MujocoQuadrotorPlant(system, scene, batch, seed=seed)
+    return MujocoScenePlant(system, scene)

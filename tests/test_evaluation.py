@@ -64,3 +64,29 @@ def test_mujoco_sensors_and_contacts_agree_with_the_model():
         outside = margin > 2 * ROBOT_RADIUS_M
         assert np.abs(ranges - analytic)[outside].max() < 1e-3  # meters
         assert (contact == (margin <= ROBOT_RADIUS_M)).all() and contact.any() and not contact.all()
+
+
+def test_six_dof_quadrotor_tracks_the_commanded_attitude_like_the_model():
+    from safegil_data.mujoco_quadrotor import MujocoQuadrotorPlant
+
+    system = make_system("quadrotor")
+    far = Scene((Obstacle(20.0, 20.0, 0.1),), bounds=((-1.0, 6.0), (-1.0, 6.0)))
+    plant = MujocoQuadrotorPlant(system, far, 2)
+    starts = np.array([[0.0, 2.0, 1.0, 0.0], [0.0, 3.0, 0.5, 0.2]], np.float32)
+    plant.reset(starts)
+    x = model = torch.from_numpy(starts)
+    u = torch.tensor([[0.0, 0.1], [0.1, -0.05]])
+    for _ in range(15):  # 1 s
+        x, model = plant.step(x, u, torch.arange(2)), system.step(model, u)
+    # Measured: velocities within 0.08 m/s, positions within 0.05 m (the attitude loop lags the command).
+    np.testing.assert_allclose(x.numpy(), model.numpy(), atol=0.15)
+    np.testing.assert_allclose(plant._qpos()[:, 2], 0.5, atol=0.02)  # altitude hold
+
+
+def test_six_dof_quadrotor_collides_through_mujoco_contacts():
+    from safegil_data.mujoco_quadrotor import MujocoQuadrotorPlant
+
+    system = make_system("quadrotor")
+    result = rollout(system, straight, system.evaluation_starts(WALL_AHEAD, 3), WALL_AHEAD, max_steps=100,
+                     plant=MujocoQuadrotorPlant(system, WALL_AHEAD, 3))
+    assert result.outcome == ["collision"] * 3

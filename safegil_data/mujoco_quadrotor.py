@@ -1,0 +1,167 @@
+"""A full 6-DoF MuJoCo quadrotor, the sim-to-real stand-in of the paper's Sec. IV-D.
+
+Crazyflie-sized free bodies (27 g) with four rotor thrusts, an onboard cascade (altitude hold at the flight
+height, attitude PD tracking the commanded roll and pitch, yaw held at 0) running at the physics rate, and
+noisy sensors (ToF ranges and optical-flow velocity). All B quadrotors fly in one MuJoCo model, one
+``mj_step`` for all of them; they never touch each other (contact bits), and the ToF rays see only the
+scene's cylinders (geom groups). The policy still commands (roll, pitch) at 15 Hz and sees 8 ranges + (vx, vy).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+
+from safegil_data.mujoco_scene import CYLINDER_HEIGHT_M, FLIGHT_HEIGHT_M, signed_by_contact
+from safegil_data.scenes import Scene, SceneBatch
+from safegil_data.systems.quadrotor import GRAVITY_M_S2, TOF_MAX_RANGE_M, TOF_RAYS, PlanarQuadrotor
+
+MASS_KG = 0.027
+INERTIA_KG_M2 = (1.4e-5, 1.4e-5, 2.17e-5)
+ARM_M = 0.0325  # rotor offset along x and y (x configuration)
+MAX_ROTOR_THRUST_N = 0.15
+YAW_TORQUE_PER_N = 0.006  # N m of reaction torque per N of thrust
+PHYSICS_DT_S = 0.002
+BODY_RADIUS_M = 0.01  # the collision sphere, as in the kinematic scene
+# Inner loops: natural frequency and damping of attitude, altitude and yaw.
+ATTITUDE_WN, ATTITUDE_ZETA = 25.0, 0.8
+ALTITUDE_WN, ALTITUDE_ZETA = 5.0, 1.0
+YAW_WN, YAW_ZETA = 8.0, 1.0
+TOF_NOISE_M = 0.02
+VELOCITY_NOISE_M_S = 0.05
+ROTORS = ((ARM_M, -ARM_M, 1.0), (-ARM_M, -ARM_M, -1.0), (-ARM_M, ARM_M, 1.0), (ARM_M, ARM_M, -1.0))  # x, y, spin
+
+
+def quadrotor_mjcf(scene: Scene, batch: int) -> str:
+    (x0, x1), (y0, y1) = scene.bounds or ((-1.0, 6.0), (-1.0, 6.0))
+    cylinders = "\n".join(
+        f'    <geom name="cylinder_{i}" type="cylinder" size="{o.radius} {CYLINDER_HEIGHT_M / 2}" group="0" '
+        f'pos="{o.x} {o.y} {CYLINDER_HEIGHT_M / 2}" contype="1" conaffinity="2" rgba="0.6 0.6 0.6 1"/>'
+        for i, o in enumerate(scene.obstacles))
+    ixx, iyy, izz = INERTIA_KG_M2
+    bodies, actuators = [], []
+    for b in range(batch):
+        rotors = "\n".join(f'        <site name="rotor_{b}_{r}" pos="{x} {y} 0" size="0.01"/>'
+                           for r, (x, y, _) in enumerate(ROTORS))
+        bodies.append(f"""      <body name="quad_{b}" pos="0 0 {FLIGHT_HEIGHT_M}">
+        <freejoint name="quad_{b}"/>
+        <inertial pos="0 0 0" mass="{MASS_KG}" diaginertia="{ixx} {iyy} {izz}"/>
+        <geom name="quad_{b}" type="sphere" size="{BODY_RADIUS_M}" group="1" contype="2" conaffinity="1"
+              mass="0" rgba="1 0.5 0 1"/>
+{rotors}
+      </body>""")
+        actuators += [f'    <general site="rotor_{b}_{r}" gear="0 0 1 0 0 {spin * YAW_TORQUE_PER_N}" '
+                      f'ctrllimited="true" ctrlrange="0 {MAX_ROTOR_THRUST_N}"/>' for r, (_, _, spin) in enumerate(ROTORS)]
+    return f"""<mujoco model="quadrotor_{scene.name}">
+  <option timestep="{PHYSICS_DT_S}" gravity="0 0 -{GRAVITY_M_S2}"/>
+  <worldbody>
+    <geom name="floor" type="plane" size="{(x1 - x0) + 4} {(y1 - y0) + 4} 0.1" contype="0" conaffinity="0"/>
+{cylinders}
+{chr(10).join(bodies)}
+  </worldbody>
+  <actuator>
+{chr(10).join(actuators)}
+  </actuator>
+</mujoco>
+"""
+
+
+def _euler(quat: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(B, 4) w, x, y, z -> roll, pitch, yaw (B,) each."""
+    w, x, y, z = quat.T
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1, 1))
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+class MujocoQuadrotorPlant:
+    """B quadrotors in one model. ``step`` runs the inner loops for one 15 Hz command; ``sense`` reads noisy
+    ToF ranges, noisy velocity and contacts. The returned state is the planar (px, py, vx, vy) of each body."""
+
+    def __init__(self, system: PlanarQuadrotor, scene: Scene, batch: int, seed: int = 0) -> None:
+        import mujoco
+
+        self.mujoco, self.system, self.batch = mujoco, system, batch
+        self.model = mujoco.MjModel.from_xml_string(quadrotor_mjcf(scene, batch))
+        self.data = mujoco.MjData(self.model)
+        self.substeps = max(1, round(system.dt / PHYSICS_DT_S))
+        self.rng = np.random.default_rng(seed)
+        self.quad_geoms = np.array([mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, f"quad_{b}")
+                                    for b in range(batch)])
+        mix = np.array([[1.0] * 4, [y for _, y, _ in ROTORS], [-x for x, _, _ in ROTORS],
+                        [s * YAW_TORQUE_PER_N for _, _, s in ROTORS]])  # rotor thrusts -> (T, tau_x, tau_y, tau_z)
+        self.unmix = np.linalg.inv(mix)
+        self.command = np.zeros((batch, 2))  # roll, pitch (rad) per quadrotor
+        self.directions = np.array([[math.cos(a), math.sin(a), 0.0]
+                                    for a in np.arange(TOF_RAYS) * 2 * math.pi / TOF_RAYS])
+        self.collided = np.zeros(batch, bool)
+
+    def _qpos(self) -> np.ndarray:
+        return self.data.qpos.reshape(self.batch, 7)
+
+    def _qvel(self) -> np.ndarray:
+        return self.data.qvel.reshape(self.batch, 6)
+
+    def reset(self, starts: np.ndarray) -> None:
+        self.mujoco.mj_resetData(self.model, self.data)
+        qpos, qvel = self._qpos(), self._qvel()
+        qpos[:, 0:2], qpos[:, 2], qpos[:, 3] = starts[:, 0:2], FLIGHT_HEIGHT_M, 1.0
+        qvel[:, 0:2] = starts[:, 2:4]
+        self.collided[:] = False
+        self.mujoco.mj_forward(self.model, self.data)
+
+    def _inner_loop(self) -> None:
+        qpos, qvel = self._qpos(), self._qvel()
+        roll, pitch, yaw = _euler(qpos[:, 3:7])
+        rates = qvel[:, 3:6]  # body-frame angular velocity of each free joint
+        ixx, iyy, izz = INERTIA_KG_M2
+        kp_a, kd_a = ATTITUDE_WN**2, 2 * ATTITUDE_ZETA * ATTITUDE_WN
+        kp_z, kd_z = ALTITUDE_WN**2, 2 * ALTITUDE_ZETA * ALTITUDE_WN
+        kp_y, kd_y = YAW_WN**2, 2 * YAW_ZETA * YAW_WN
+        accel_z = kp_z * (FLIGHT_HEIGHT_M - qpos[:, 2]) - kd_z * qvel[:, 2]
+        thrust = MASS_KG * (GRAVITY_M_S2 + accel_z) / np.clip(np.cos(roll) * np.cos(pitch), 0.5, 1.0)
+        tau = np.stack((ixx * (kp_a * (self.command[:, 0] - roll) - kd_a * rates[:, 0]),
+                        iyy * (kp_a * (self.command[:, 1] - pitch) - kd_a * rates[:, 1]),
+                        izz * (kp_y * (0.0 - yaw) - kd_y * rates[:, 2])), axis=1)
+        wrench = np.concatenate((thrust[:, None], tau), axis=1)  # (B, 4)
+        rotor = np.clip(wrench @ self.unmix.T, 0.0, MAX_ROTOR_THRUST_N)  # (B, 4)
+        rotor[self.collided] = 0.0
+        self.data.ctrl[:] = rotor.ravel()
+
+    def step(self, x: torch.Tensor, u: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
+        idx = rows.cpu().numpy()
+        self.command[idx] = u.cpu().numpy().astype(np.float64)
+        for _ in range(self.substeps):
+            self._inner_loop()
+            self.mujoco.mj_step(self.model, self.data)
+            self._mark_contacts()
+        qpos, qvel = self._qpos()[idx], self._qvel()[idx]
+        state = np.concatenate((qpos[:, 0:2], qvel[:, 0:2]), axis=1).astype(np.float32)
+        return torch.from_numpy(state).to(x.device)
+
+    def _mark_contacts(self) -> None:
+        n = self.data.ncon
+        if n:
+            geoms = np.concatenate((self.data.contact.geom1[:n], self.data.contact.geom2[:n]))
+            hit = np.isin(self.quad_geoms, geoms)
+            self.collided |= hit
+
+    def sense(self, x: torch.Tensor, scenes: SceneBatch, goals: torch.Tensor, rows: torch.Tensor):
+        idx = rows.cpu().numpy()
+        qpos, qvel = self._qpos(), self._qvel()
+        ranges = np.empty((len(idx), TOF_RAYS))
+        geomgroup = np.array([1, 0, 0, 0, 0, 0], np.uint8)  # only the cylinders (group 0)
+        dist = np.empty(TOF_RAYS)
+        geomid = np.empty(TOF_RAYS, np.int32)
+        for j, b in enumerate(idx):  # one ray fan per quadrotor
+            self.mujoco.mj_multiRay(self.model, self.data, qpos[b, 0:3].copy(), self.directions.ravel().copy(),
+                                    geomgroup, 1, -1, geomid, dist, None, TOF_RAYS, TOF_MAX_RANGE_M)
+            ranges[j] = np.where(dist < 0, TOF_MAX_RANGE_M, np.minimum(dist, TOF_MAX_RANGE_M))
+        ranges = np.clip(ranges + self.rng.normal(0.0, TOF_NOISE_M, ranges.shape), 0.0, TOF_MAX_RANGE_M)
+        velocity = qvel[idx, 0:2] + self.rng.normal(0.0, VELOCITY_NOISE_M_S, (len(idx), 2))
+        obs = torch.from_numpy(np.concatenate((ranges, velocity), axis=1).astype(np.float32)).to(x.device)
+        margin = self.system.margin(x[:, None], scenes)[:, 0]
+        return obs, signed_by_contact(margin, self.collided[idx] | (margin.cpu().numpy() <= 0))
