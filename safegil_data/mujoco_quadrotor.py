@@ -53,7 +53,8 @@ def quadrotor_mjcf(scene: Scene, batch: int) -> str:
 {rotors}
       </body>""")
         actuators += [f'    <general site="rotor_{b}_{r}" gear="0 0 1 0 0 {spin * YAW_TORQUE_PER_N}" '
-                      f'ctrllimited="true" ctrlrange="0 {MAX_ROTOR_THRUST_N}"/>' for r, (_, _, spin) in enumerate(ROTORS)]
+                      f'ctrllimited="true" ctrlrange="0 {MAX_ROTOR_THRUST_N}"/>'
+                      for r, (_, _, spin) in enumerate(ROTORS)]
     return f"""<mujoco model="quadrotor_{scene.name}">
   <option timestep="{PHYSICS_DT_S}" gravity="0 0 -{GRAVITY_M_S2}"/>
   <worldbody>
