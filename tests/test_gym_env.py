@@ -24,7 +24,7 @@ def test_env_episodes_match_safegil_rollouts():
                    system.evaluation_starts(env.unwrapped.scene, 5), env.unwrapped.scene, max_steps=80)
     for i in (0, 2, 4):
         obs, _ = env.reset(seed=i)
-        for step in range(80):
+        for step in range(80):  # noqa: B007 (step is read after the loop)
             obs, _, terminated, truncated, info = env.step(np.array([1.0, 0.2], np.float32))
             if terminated or truncated:
                 break
