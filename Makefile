@@ -15,7 +15,6 @@ SYSTEM ?= unicycle
 EPISODES ?= 40
 SEED ?= 0
 
-QUIET_TRAIN ?=
 
 .PHONY: help setup test demo reproduce-quadrotor lint verify bench bench-collect bench-write collect inspect clean
 
@@ -50,8 +49,8 @@ demo: setup
 	$(BIN)/safegil collect --system unicycle --method mpc-safegil --episodes 40 --out $(DEMO)/data/guided --overwrite
 	$(BIN)/safegil collect --system unicycle --method none --episodes 40 --out $(DEMO)/data/vanilla --overwrite
 	$(BIN)/safegil inspect $(DEMO)/data/guided --against $(DEMO)/data/vanilla --out $(DEMO)/inspect --overwrite
-	$(BIN)/safegil train --dataset $(DEMO)/data/guided --out $(DEMO)/train/guided --steps $(DEMO_STEPS) --overwrite $(QUIET_TRAIN)
-	$(BIN)/safegil train --dataset $(DEMO)/data/vanilla --out $(DEMO)/train/vanilla --steps $(DEMO_STEPS) --overwrite $(QUIET_TRAIN)
+	$(BIN)/safegil train --dataset $(DEMO)/data/guided --out $(DEMO)/train/guided --steps $(DEMO_STEPS) --overwrite
+	$(BIN)/safegil train --dataset $(DEMO)/data/vanilla --out $(DEMO)/train/vanilla --steps $(DEMO_STEPS) --overwrite
 	$(BIN)/safegil eval --policy $(DEMO)/train/guided --system unicycle --starts 20 --out $(DEMO)/runs/guided --overwrite
 	$(BIN)/safegil eval --policy $(DEMO)/train/vanilla --system unicycle --starts 20 --out $(DEMO)/runs/vanilla --overwrite
 	$(BIN)/safegil eval --policy expert --system unicycle --starts 20 --out $(DEMO)/runs/expert --overwrite
@@ -73,7 +72,7 @@ METHODS := none mpc-safegil gaussian uniform
 reproduce-quadrotor: setup
 	for m in $(METHODS); do \
 	  $(BIN)/safegil collect --system quadrotor --method $$m --episodes 80 --seed $(SEED) --out $(REPRO)/data/$$m --overwrite --no-record && \
-	  $(BIN)/safegil train --dataset $(REPRO)/data/$$m --out $(REPRO)/train/$$m --seeds $(REPRO_SEEDS) --steps $(REPRO_STEPS) --overwrite $(QUIET_TRAIN) && \
+	  $(BIN)/safegil train --dataset $(REPRO)/data/$$m --out $(REPRO)/train/$$m --seeds $(REPRO_SEEDS) --steps $(REPRO_STEPS) --overwrite && \
 	  for d in model mujoco; do \
 	    $(BIN)/safegil eval --policy $(REPRO)/train/$$m --system quadrotor --starts 100 --dynamics $$d --out $(REPRO)/runs/$$d/$$m --overwrite || exit 1; \
 	  done || exit 1; \
