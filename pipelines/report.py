@@ -86,20 +86,28 @@ def plot(path: Path, table: list[dict]) -> None:
                              constrained_layout=True)
     for (system, dynamics, flt), ax_row in zip(settings, axes, strict=True):
         rows = [r for r in table if (r["system"], r["dynamics"], r["safety_filter"]) == (system, dynamics, flt)]
+        counts = sorted({r["demonstrations"] for r in rows if r["demonstrations"] is not None})
+        methods = sorted({r["method"] for r in rows if r["demonstrations"] is not None}, key=lambda m: ORDER.get(m, 9))
         for ax, key, title in zip(ax_row, ("collision_rate", "success_rate"), ("collision rate", "success rate"),
                                   strict=True):
-            for method in sorted({r["method"] for r in rows}, key=lambda m: ORDER.get(m, 9)):
-                pts = sorted((r["demonstrations"], r[key]["mean"], r[key]["std"]) for r in rows
-                             if r["method"] == method and r["demonstrations"] is not None)
-                if pts:
-                    d, m, s = map(np.array, zip(*pts, strict=True))
-                    ax.errorbar(d, m, yerr=s, marker="o", capsize=3, label=LABEL.get(method, method))
-                expert = [r for r in rows if r["method"] == method and r["demonstrations"] is None]
-                if expert:
-                    ax.axhline(expert[0][key]["mean"], color="r", ls="--", lw=1, label=LABEL.get(method, method))
-            ax.set(title=f"{system} ({dynamics}{', filter' if flt else ''}): {title}",
-                   xlabel="demonstrations", ylabel=title, ylim=(-0.05, 1.05))
-            ax.legend(fontsize=8)
+            if len(counts) == 1:  # one data size: bars per method
+                bars = [next(r for r in rows if r["method"] == m and r["demonstrations"] is not None) for m in methods]
+                ax.bar([LABEL.get(m, m) for m in methods], [b[key]["mean"] for b in bars],
+                       yerr=[b[key]["std"] for b in bars], capsize=4, color="tab:gray")
+                ax.set_xlabel(f"method ({counts[0]} demonstrations, mean ± std over seeds)")
+            else:
+                for method in methods:
+                    pts = sorted((r["demonstrations"], r[key]["mean"], r[key]["std"]) for r in rows
+                                 if r["method"] == method and r["demonstrations"] is not None)
+                    d, m, sd = map(np.array, zip(*pts, strict=True))
+                    ax.errorbar(d, m, yerr=sd, marker="o", capsize=3, label=LABEL.get(method, method))
+                ax.set_xlabel("demonstrations")
+            for r in rows:
+                if r["demonstrations"] is None:
+                    ax.axhline(r[key]["mean"], color="r", ls="--", lw=1, label=LABEL.get(r["method"], r["method"]))
+            ax.set(title=f"{system} ({dynamics}{', filter' if flt else ''}): {title}", ylabel=title, ylim=(-0.05, 1.05))
+            if ax.get_legend_handles_labels()[0]:
+                ax.legend(fontsize=8)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
