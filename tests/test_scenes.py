@@ -81,3 +81,20 @@ def test_no_obstacles_means_infinite_margin():
 def test_obstacle_validation():
     with pytest.raises(SceneError, match="radius"):
         Obstacle(0.0, 0.0, 0.0)
+
+
+def test_every_shipped_scene_loads_and_is_free_at_its_starts():
+    from importlib import resources
+
+    from safegil_data.registry import make_system
+
+    folder = resources.files("safegil_data") / "assets" / "scenes"
+    paths = sorted(str(p) for p in folder.iterdir() if str(p).endswith(".json"))
+    assert len(paths) >= 4
+    for path in paths:
+        scene = load_scene(path)
+        system_name = scene.name.split("_")[0]
+        if system_name in ("quadrotor", "unicycle"):
+            system = make_system(system_name)
+            starts = torch.from_numpy(system.evaluation_starts(scene, 100))
+            assert (system.margin(starts[None], SceneBatch.from_scenes([scene]))[0] > 0.1).all(), path
