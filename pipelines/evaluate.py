@@ -18,7 +18,7 @@ from safegil_data.errors import SafegilError
 from safegil_data.evaluation import ExpertController, PolicyController, PredictiveSafetyFilter, rollout
 from safegil_data.outputs import staged_output, to_jsonable, write_json
 from safegil_data.registry import make_system
-from safegil_data.scenes import load_scene, save_scene
+from safegil_data.scenes import SceneBatch, load_scene, save_scene
 from safegil_data.systems.task import TaskSystem
 
 DYNAMICS = ("model", "mujoco")
@@ -152,8 +152,7 @@ def _record(path: Path, system: TaskSystem, scene, result, name: str) -> None:
             x = torch.from_numpy(states[:-1])
             rays = system.ray_angles(x).numpy()
             zeros = np.zeros_like(actions)
-            margin = system.margin(x[None], __import__("safegil_data.scenes", fromlist=["SceneBatch"])
-                                   .SceneBatch.from_scenes([scene]))[0].numpy()
+            margin = system.margin(x[None], SceneBatch.from_scenes([scene]))[0].numpy()
             recorder.add_episode(i, scene, system.dt, states[:-1], margin, zeros, actions, rays,
                                  obs[:, : rays.shape[1]], np.zeros((len(actions), 2), np.float32), outcome)
     finally:

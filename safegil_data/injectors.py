@@ -93,9 +93,6 @@ class MPCSafeGILInjector(Injector):
         super().__init__(system, d_bar_max, device)
         self.adversary = MPPIAdversary(system, mppi, device=device, compile=compile)
 
-    def initial_state(self, batch):
-        return None
-
     def disturb(self, x, scenes, generators, state):
         fraction = self._uniform(generators, 1)  # (B, 1) one draw per episode and step
         d_bar = fraction * self.d_bar_max  # (B, nu)
