@@ -244,10 +244,9 @@ class WriteBenchConfig:
 def run_write(config: WriteBenchConfig) -> Path:
     """Frames/s of the state-only fast path against lerobot's default per-episode path, and a file comparison."""
     import numpy as np
-    import pandas as pd
 
     from safegil_data.collection import Episode
-    from safegil_data.dataset import quiet_lerobot, write_episodes
+    from safegil_data.dataset import differing_files, quiet_lerobot, write_episodes
     from safegil_data.scenes import Obstacle, Scene
 
     quiet_lerobot()
@@ -274,14 +273,9 @@ def run_write(config: WriteBenchConfig) -> Path:
             timings[name] = time.perf_counter() - start
         fast_root, slow_root = stage / "safegil_fast_path", stage / "lerobot_default"
         files = sorted(str(p.relative_to(fast_root)) for p in fast_root.rglob("*") if p.is_file())
-        identical = files == sorted(str(p.relative_to(slow_root)) for p in slow_root.rglob("*") if p.is_file())
-        for rel in files:
-            a, b = fast_root / rel, slow_root / rel
-            same = (pd.read_parquet(a).equals(pd.read_parquet(b)) if rel.endswith(".parquet")
-                    else a.read_bytes() == b.read_bytes())
-            identical &= same
+        differ = differing_files(fast_root, slow_root)
         report = {"episodes": config.episodes, "frames": frames, "files_compared": files,
-                  "identical_files": bool(identical),
+                  "identical_files": not differ, "differing_files": differ,
                   **{f"{k}_s": v for k, v in timings.items()},
                   **{f"{k}_frames_per_s": frames / v for k, v in timings.items()}}
         for name in timings:

@@ -177,6 +177,25 @@ def read_episode_metadata(root: str | Path):
     return out.sort_values("episode_index").reset_index(drop=True)
 
 
+def differing_files(a: str | Path, b: str | Path) -> list[str]:
+    """Relative paths whose content differs between two dataset roots (or exists in one only).
+
+    Parquet files are compared as tables (pandas ``equals``), everything else byte for byte.
+    """
+    import pandas as pd
+
+    a, b = Path(a), Path(b)
+    files_a = {str(p.relative_to(a)) for p in a.rglob("*") if p.is_file()}
+    files_b = {str(p.relative_to(b)) for p in b.rglob("*") if p.is_file()}
+    differ = sorted(files_a ^ files_b)
+    for rel in sorted(files_a & files_b):
+        same = (pd.read_parquet(a / rel).equals(pd.read_parquet(b / rel)) if rel.endswith(".parquet")
+                else (a / rel).read_bytes() == (b / rel).read_bytes())
+        if not same:
+            differ.append(rel)
+    return differ
+
+
 def read_frames(root: str | Path):
     """Every frame as a pandas DataFrame (vector features are numpy arrays per cell)."""
     import pandas as pd

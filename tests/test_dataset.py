@@ -1,12 +1,12 @@
 import json
 
 import numpy as np
-import pandas as pd
 import pytest
 
 from safegil_data.collection import CollectionConfig, collect
 from safegil_data.dataset import (
     FRAME_FEATURES,
+    differing_files,
     features_for,
     quiet_lerobot,
     read_episode_metadata,
@@ -82,13 +82,8 @@ def test_fast_path_writes_the_same_files_as_lerobots_default(tmp_path, episodes)
     system = make_system("unicycle")
     fast = write_episodes(tmp_path / "fast", "local/test", system, "drive", episodes, fast=True)
     slow = write_episodes(tmp_path / "slow", "local/test", system, "drive", episodes, fast=False)
-    files = sorted(p.relative_to(fast) for p in fast.rglob("*") if p.is_file())
-    assert files == sorted(p.relative_to(slow) for p in slow.rglob("*") if p.is_file())
-    for rel in files:
-        if rel.suffix == ".parquet":
-            assert pd.read_parquet(fast / rel).equals(pd.read_parquet(slow / rel)), rel
-        else:
-            assert (fast / rel).read_bytes() == (slow / rel).read_bytes(), rel
+    assert len(list(fast.rglob("*.parquet"))) >= 3  # data, episodes and tasks tables are compared
+    assert differing_files(fast, slow) == []
 
 
 def test_features_describe_the_system():
