@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from dataclasses import dataclass
@@ -15,7 +16,6 @@ from pipelines._cli import one_line_errors
 from safegil_data.card import write_card
 from safegil_data.collection import CollectionConfig, Episode, collect
 from safegil_data.dataset import DatasetWriter
-from safegil_data.errors import SafegilError
 from safegil_data.injectors import injector_names
 from safegil_data.mppi import MPPIConfig
 from safegil_data.outputs import staged_output, write_json
@@ -116,21 +116,14 @@ def collect_command(
     overwrite: Annotated[bool, typer.Option(help="Replace an existing dataset directory.")] = False,
 ) -> None:
     """Collect demonstrations (paper Algorithm 1) into a LeRobot dataset: the expert's label is `action`."""
-    system_obj = make_system(system)
-    if not isinstance(system_obj, TaskSystem):
-        raise SafegilError(f"system {system!r} has no task to demonstrate; choose one of: quadrotor, unicycle")
-    adversary = None
-    if any(v is not None for v in (samples, horizon, top_k, temperature)):
-        base = system_obj.preset.adversary
-        adversary = MPPIConfig(num_samples=samples or base.num_samples, horizon=horizon or base.horizon,
-                               top_k=top_k or base.top_k, temperature=temperature or base.temperature)
     collection = CollectionConfig(system=system, method=method, episodes=episodes, seed=seed, scene=scene,
-                                  d_bar_max_fraction=d_bar_max, adversary=adversary, max_steps=max_steps,
-                                  batch_size=batch_size, device=device, compile=compile)
-    if scene is not None:
-        from safegil_data.scenes import load_scene
-
-        load_scene(scene)  # fail before any work on a malformed file
+                                  d_bar_max_fraction=d_bar_max, max_steps=max_steps, batch_size=batch_size,
+                                  device=device, compile=compile)
+    if any(v is not None for v in (samples, horizon, top_k, temperature)):
+        base = collection.resolved().adversary  # the preset, overridden field by field
+        collection = dataclasses.replace(collection, adversary=MPPIConfig(
+            num_samples=samples or base.num_samples, horizon=horizon or base.horizon, top_k=top_k or base.top_k,
+            temperature=temperature or base.temperature))
     path = run(CollectConfig(out_dir=out, collection=collection, repo_id=repo_id, record=record,
                              overwrite=overwrite))
     summary = json.loads((path / SAFEGIL_DIR / "summary.json").read_text())

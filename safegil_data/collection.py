@@ -57,6 +57,8 @@ class CollectionConfig:
             raise SafegilError(f"batch_size={self.batch_size} must be >= 1")
         if self.device not in ("cpu", "cuda"):
             raise SafegilError(f"device={self.device!r} must be cpu or cuda")
+        if self.scene is not None:
+            load_scene(self.scene)  # a malformed file fails here, before any work
 
     def resolved(self) -> ResolvedCollection:
         system: TaskSystem = make_system(self.system)
