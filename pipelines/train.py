@@ -45,11 +45,13 @@ class TrainConfig:
             raise SafegilError(f"lr={self.lr} must be > 0")
 
 
-def dataset_system(dataset: Path) -> str:
+def dataset_identity(dataset: Path) -> tuple[str, str]:
+    """(repo_id, system) of a dataset, from its safegil config or, for other LeRobot datasets, its info."""
     config = dataset / "safegil" / "config.json"
     if config.is_file():
-        return json.loads(config.read_text())["config"]["system"]
-    return json.loads((dataset / "meta" / "info.json").read_text()).get("robot_type") or ""
+        data = json.loads(config.read_text())
+        return data.get("repo_id", "local/data"), data["config"]["system"]
+    return "local/data", json.loads((dataset / "meta" / "info.json").read_text()).get("robot_type") or ""
 
 
 def train_one(config: TrainConfig, seed: int, output_dir: Path) -> Path:
@@ -62,11 +64,9 @@ def train_one(config: TrainConfig, seed: int, output_dir: Path) -> Path:
     import policies  # noqa: F401  (registers the plugin)
     from policies.configuration_safegil_mlp import SafegilMLPConfig
 
-    repo_id = json.loads((config.dataset / "safegil" / "config.json").read_text()).get("repo_id", "local/data") \
-        if (config.dataset / "safegil" / "config.json").is_file() else "local/data"
+    repo_id, system = dataset_identity(config.dataset)
     policy = SafegilMLPConfig(device=config.device, push_to_hub=False, hidden_dims=list(config.hidden_dims),
-                              activation=config.activation, optimizer_lr=config.lr,
-                              system=dataset_system(config.dataset), **config.extra)
+                              activation=config.activation, optimizer_lr=config.lr, system=system, **config.extra)
     train(TrainPipelineConfig(
         dataset=DatasetConfig(repo_id=repo_id, root=str(config.dataset)), policy=policy,
         output_dir=output_dir, steps=config.steps, batch_size=config.batch_size, num_workers=config.num_workers,
@@ -81,7 +81,7 @@ def run(config: TrainConfig) -> Path:
             start = time.perf_counter()
             train_one(config, seed, stage / f"seed_{seed}")
             timings[f"seed_{seed}"] = time.perf_counter() - start
-        write_json(stage / "train.json", {"config": to_jsonable(config), "system": dataset_system(config.dataset),
+        write_json(stage / "train.json", {"config": to_jsonable(config), "system": dataset_identity(config.dataset)[1],
                                           "checkpoints": {f"seed_{s}": str(Path(f"seed_{s}") / CHECKPOINT)
                                                           for s in config.seeds},
                                           "seconds": timings})
