@@ -85,10 +85,11 @@ class PredictiveSafetyFilter:
         u = self.nominal(x, obs, scenes, task)  # (B, nu)
         pred, worst = x, torch.full((x.shape[0],), float("inf"), device=x.device)
         step_u = u
-        for _ in range(self.horizon):  # the nominal policy in closed loop on the model
+        for k in range(self.horizon):  # the nominal policy in closed loop on the model
+            if k:
+                step_u = self.nominal(pred, self.system.observe(pred, scenes, task.goals), scenes, task)
             pred = self.system.step(pred, step_u)  # (B, nx)
             worst = torch.minimum(worst, self.system.margin(pred[:, None], scenes)[:, 0])
-            step_u = self.nominal(pred, self.system.observe(pred, scenes, task.goals), scenes, task)
         unsafe = worst <= 0  # (B,)
         safe_u = self.fallback(x, obs, scenes, task)  # keeps the fallback's plans warm
         self.decisions += int(x.shape[0])
