@@ -12,7 +12,6 @@ import numpy as np
 from safegil_data.scenes import Scene
 
 APPLICATION_ID = "safegil"
-SCENE_OBSTACLES = "world/obstacles"
 VERIFY_HJ = "verify/hj/disturbance"
 VERIFY_MPPI = "verify/mppi/disturbance"
 VERIFY_ZERO_GRADIENT = "verify/hj/zero_gradient"
@@ -82,8 +81,7 @@ FRAME_TIMELINE = "frame_index"
 TIME_TIMELINE = "time_s"
 TRAJECTORY_RGB = (255, 140, 0)
 ROBOT_RGB = (30, 30, 30)
-RAY_RGB = (60, 180, 75)
-DISTURBANCE_RGB = (214, 39, 40)
+DISTURBANCE_RGB = POSITIVE_RGB
 
 
 def episode_path(index: int) -> str:

@@ -145,7 +145,3 @@ class PlanarQuadrotor(TaskSystem):
     def observe(self, x: torch.Tensor, scenes: SceneBatch, goals: torch.Tensor) -> torch.Tensor:
         ranges = ray_ranges(x[:, :2], self.ray_angles(x), scenes, TOF_MAX_RANGE_M)  # (B, 8)
         return torch.cat((ranges, x[:, 2:4]), dim=1)  # (B, 10)
-
-    @property
-    def forward_speed_index(self) -> int:
-        return 2

@@ -116,8 +116,3 @@ class TaskSystem(System):
     @property
     def n_obs(self) -> int:
         return len(self.observation_names)
-
-    @property
-    def forward_speed_index(self) -> int:
-        """Index in the state of the forward velocity (for the negative-velocity statistics)."""
-        raise NotImplementedError

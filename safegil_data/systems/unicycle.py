@@ -129,7 +129,3 @@ class Unicycle(TaskSystem):
         dx, dy = goals[:, 0] - x[:, 0], goals[:, 1] - x[:, 1]  # (B,)
         goal_body = torch.stack((c * dx + s * dy, -s * dx + c * dy), dim=1)  # (B, 2)
         return torch.cat((ranges, goal_body, x[:, 3:5]), dim=1)  # (B, 58)
-
-    @property
-    def forward_speed_index(self) -> int:
-        return 3
