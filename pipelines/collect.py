@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import shutil
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -14,13 +16,13 @@ import typer
 
 from pipelines._cli import one_line_errors
 from safegil_data.card import write_card
-from safegil_data.collection import CollectionConfig, Episode, collect
+from safegil_data.collection import CollectionConfig, Episode, collect, method_names
+from safegil_data.dagger import DaggerConfig, run_dagger
 from safegil_data.dataset import DatasetWriter
-from safegil_data.injectors import injector_names
+from safegil_data.errors import SafegilError
 from safegil_data.mppi import MPPIConfig
 from safegil_data.outputs import staged_output, write_json
 from safegil_data.progress import collection_progress
-from safegil_data.registry import make_system
 from safegil_data.systems.task import TaskSystem
 
 SAFEGIL_DIR = "safegil"  # inside the dataset root: resolved config, recording, collection summary
@@ -35,6 +37,7 @@ class CollectConfig:
     record: bool = True  # write the Rerun recording
     fast_write: bool = True  # skip lerobot's image-embedding pass (state-only data; same files)
     overwrite: bool = False
+    dagger: DaggerConfig = DaggerConfig()  # rounds, mixing and learner training of --method dagger
 
     @property
     def resolved_repo_id(self) -> str:
@@ -43,7 +46,8 @@ class CollectConfig:
 
 def run(config: CollectConfig) -> Path:
     resolved = config.collection.resolved()
-    system: TaskSystem = make_system(config.collection.system)
+    system: TaskSystem = config.collection.make_system()
+    on_policy = config.collection.method == "dagger"
     summary = {"terminations": {"collision": 0, "success": 0, "timeout": 0}, "frames": 0, "episodes": 0}
     with staged_output(config.out_dir, overwrite=config.overwrite, create=False) as root:
         writer = DatasetWriter(root, config.resolved_repo_id, system, resolved.task, fast=config.fast_write)
@@ -66,19 +70,63 @@ def run(config: CollectConfig) -> Path:
                     _record(recorder, system, episode)
 
             label = f"collect {config.collection.system} / {config.collection.method}"
-            with collection_progress(label, config.collection.episodes) as counts:
-                collect(config.collection, on_episode=on_episode, on_step=counts.step, on_finish=counts.finish)
+            total = config.collection.episodes * (config.dagger.rounds if on_policy else 1)
+            with collection_progress(label, total) as counts:
+                if on_policy:  # written once all rounds are in: the aggregate is the dataset
+                    episodes, summary["dagger_rounds"] = _collect_dagger(config, system, resolved.task, counts)
+                    for episode in episodes:
+                        on_episode(episode)
+                else:
+                    collect(config.collection, on_episode=on_episode, on_step=counts.step, on_finish=counts.finish)
         finally:
             writer.close()
             if recorder is not None:
                 recorder.close()
         seconds = time.perf_counter() - started
         summary.update(seconds=seconds, frames_per_s=summary["frames"] / seconds)
+        extra = {"dagger": dataclasses.asdict(config.dagger)} if on_policy else {}
         write_json(root / SAFEGIL_DIR / "config.json", {**resolved.to_dict(), "repo_id": config.resolved_repo_id,
-                                                        "system": system.describe(), "fps": writer.fps})
+                                                        "system": system.describe(), "fps": writer.fps, **extra})
         write_json(root / SAFEGIL_DIR / "summary.json", summary)
         write_card(root, config.resolved_repo_id, system, resolved, summary)
     return config.out_dir
+
+
+def _collect_dagger(config: CollectConfig, system: TaskSystem, task: str, counts) -> tuple[list[Episode], list]:
+    """DAgger rounds; each intermediate learner is trained by lerobot on the aggregate so far, in a scratch
+    directory beside the output that is removed afterwards."""
+    from pipelines.train import TrainConfig, checkpoints
+    from pipelines.train import run as train_run
+    from safegil_data.evaluation import PolicyController
+
+    scratch = Path(tempfile.mkdtemp(prefix=f".{config.out_dir.name}.dagger-", dir=config.out_dir.parent))
+    sizes: list[dict] = []
+
+    def train(aggregate: list[Episode], round_index: int):
+        data = scratch / f"round_{round_index}" / "data"
+        writer = DatasetWriter(data, config.resolved_repo_id, system, task, fast=True)
+        try:
+            for episode in aggregate:
+                writer.add(episode)
+        finally:
+            writer.close()
+        write_json(data / SAFEGIL_DIR / "config.json", {"repo_id": config.resolved_repo_id,
+                                                        "config": {"system": system.name, "method": "dagger"}})
+        out = train_run(TrainConfig(dataset=data, out_dir=scratch / f"round_{round_index}" / "train",
+                                    seeds=(config.dagger.train_seed,), steps=config.dagger.train_steps,
+                                    hidden_dims=config.dagger.hidden_dims))
+        return PolicyController(checkpoints(out)[0], system, config.collection.device)
+
+    def on_round(round_index: int, aggregate: list[Episode]) -> None:
+        sizes.append({"round": round_index, "episodes": len(aggregate),
+                      "frames": int(sum(e.length for e in aggregate))})
+
+    try:
+        episodes = run_dagger(config.collection, config.dagger, train, on_round=on_round, on_step=counts.step,
+                              on_finish=counts.finish)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+    return episodes, sizes
 
 
 def _record(recorder, system: TaskSystem, episode: Episode) -> None:
@@ -87,18 +135,27 @@ def _record(recorder, system: TaskSystem, episode: Episode) -> None:
     ranges = episode.observation[:, : rays.shape[1]]  # the range readings lead the observation
     arrows = system.disturbance_vector(x, torch.from_numpy(episode.disturbance)).numpy()
     recorder.add_episode(episode.index, episode.scene, system.dt, episode.state, episode.safety_margin,
-                         episode.disturbance, episode.action, rays, ranges, arrows, episode.termination)
+                         episode.disturbance, episode.action, rays, ranges, arrows, episode.termination,
+                         outlines=system.outlines())
 
 
 @one_line_errors
 def collect_command(
-    system: Annotated[str, typer.Option(help="System: quadrotor or unicycle.")],
-    method: Annotated[str, typer.Option(help=f"Injector: {', '.join(injector_names())}.")],
-    episodes: Annotated[int, typer.Option(help="Number of demonstrations.")],
+    system: Annotated[str, typer.Option(help="System: quadrotor, unicycle or racecar.")],
+    method: Annotated[str, typer.Option(help=f"Method: {', '.join(method_names())}.")],
+    episodes: Annotated[int, typer.Option(help="Number of demonstrations (DAgger: per round).")],
     out: Annotated[Path, typer.Option("--out", help="Dataset root to create (LeRobot v3.0).")],
     seed: Annotated[int, typer.Option(help="Collection seed; each episode gets its own spawned seed.")] = 0,
     scene: Annotated[Path | None, typer.Option(help="Scene JSON fixing every episode's scene; default: sampled.")
                      ] = None,
+    track: Annotated[Path | None, typer.Option(help="racecar: F1TENTH centerline CSV; default: the shipped "
+                                                     "training track.")] = None,
+    rounds: Annotated[int, typer.Option(help="DAgger: rounds, round 0 being the expert's demonstrations.")] = 4,
+    beta: Annotated[float, typer.Option(help="DAgger: round r executes the expert's action with probability "
+                                             "beta**r.")] = 0.5,
+    dagger_steps: Annotated[int, typer.Option(help="DAgger: lerobot steps per intermediate learner.")] = 1000,
+    dagger_hidden: Annotated[str, typer.Option(help="DAgger: hidden sizes of the intermediate learners.")
+                             ] = "64,64,64",
     d_bar_max: Annotated[float | None, typer.Option(help="d_bar_max as a fraction of u_bar; default: the preset.")
                          ] = None,
     samples: Annotated[int | None, typer.Option("--samples", "-N", help="Adversary samples; default: preset.")
@@ -117,15 +174,20 @@ def collect_command(
 ) -> None:
     """Collect demonstrations (paper Algorithm 1) into a LeRobot dataset: the expert's label is `action`."""
     collection = CollectionConfig(system=system, method=method, episodes=episodes, seed=seed, scene=scene,
-                                  d_bar_max_fraction=d_bar_max, max_steps=max_steps, batch_size=batch_size,
-                                  device=device, compile=compile)
+                                  track=track, d_bar_max_fraction=d_bar_max, max_steps=max_steps,
+                                  batch_size=batch_size, device=device, compile=compile)
+    try:
+        hidden = tuple(int(h) for h in dagger_hidden.split(","))
+    except ValueError:
+        raise SafegilError(f"--dagger-hidden={dagger_hidden!r} must be comma-separated integers") from None
+    dagger = DaggerConfig(rounds=rounds, beta=beta, train_steps=dagger_steps, hidden_dims=hidden)
     if any(v is not None for v in (samples, horizon, top_k, temperature)):
         base = collection.resolved().adversary  # the preset, overridden field by field
         collection = dataclasses.replace(collection, adversary=MPPIConfig(
             num_samples=samples or base.num_samples, horizon=horizon or base.horizon, top_k=top_k or base.top_k,
             temperature=temperature or base.temperature))
     path = run(CollectConfig(out_dir=out, collection=collection, repo_id=repo_id, record=record,
-                             overwrite=overwrite))
+                             overwrite=overwrite, dagger=dagger))
     summary = json.loads((path / SAFEGIL_DIR / "summary.json").read_text())
     t = summary["terminations"]
     typer.echo(f"{summary['episodes']} episodes, {summary['frames']:,} frames in {summary['seconds']:.1f} s "

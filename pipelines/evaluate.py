@@ -15,7 +15,13 @@ import typer
 
 from pipelines._cli import one_line_errors
 from safegil_data.errors import SafegilError
-from safegil_data.evaluation import ExpertController, PolicyController, PredictiveSafetyFilter, rollout
+from safegil_data.evaluation import (
+    ExpertController,
+    PolicyController,
+    PredictiveSafetyFilter,
+    SafestController,
+    rollout,
+)
 from safegil_data.outputs import staged_output, to_jsonable, write_json
 from safegil_data.registry import make_system
 from safegil_data.scenes import SceneBatch, load_scene, save_scene
@@ -34,11 +40,14 @@ class EvalConfig:
     system: str
     out_dir: Path
     scene: Path | None = None  # default: the shipped test scene of the system
+    track: Path | None = None  # racecar: the track (default: the shipped training track)
+    laps: int | None = None  # racecar: laps to complete (default 2)
     starts: int = 100
     max_steps: int | None = None  # default: the system's preset timeout
     dynamics: str = "model"
     safety_filter: bool = False
-    filter_horizon: int = 15  # steps of the predictive safety filter's rollout
+    filter_horizon: int | None = None  # steps of the predictive safety filter's rollout; default: the system's
+    filter_every: int = 1  # steps between the filter's predictions (it holds its verdict in between)
     seed: int = 0
     device: str = "cpu"
     record: bool = True
@@ -51,6 +60,19 @@ class EvalConfig:
             raise SafegilError(f"dynamics={self.dynamics!r} must be one of {', '.join(DYNAMICS)}")
         if self.policy != "expert" and not Path(self.policy).exists():
             raise SafegilError(f"policy checkpoint {self.policy!r} does not exist (or pass --policy expert)")
+        if (self.track is not None or self.laps is not None) and self.system != "racecar":
+            raise SafegilError(f"--track and --laps are for the racecar; system {self.system!r} uses --scene")
+        if self.scene is not None and self.system == "racecar":
+            raise SafegilError("the racecar drives on a track: pass --track FILE (F1TENTH centerline CSV), "
+                               "not --scene")
+
+    def make_system(self) -> TaskSystem:
+        overrides = {k: v for k, v in (("track", self.track), ("laps", self.laps)) if v is not None}
+        system = make_system(self.system, **overrides)
+        if not isinstance(system, TaskSystem):
+            raise SafegilError(f"system {self.system!r} has no task to evaluate; choose one of: quadrotor, "
+                               "racecar, unicycle")
+        return system
 
 
 def checkpoint_provenance(checkpoint: Path | None) -> dict:
@@ -76,14 +98,18 @@ def _controller(config: EvalConfig, system: TaskSystem, checkpoint: Path | None)
     nominal = PolicyController(checkpoint, system, config.device)
     if not config.safety_filter:
         return nominal
-    fallback = ExpertController(system, config.starts, config.seed, config.device)
-    return PredictiveSafetyFilter(system, nominal, fallback, config.filter_horizon)
+    horizon = config.filter_horizon or system.safety_filter_horizon
+    if system.safety_fallback == "safest":
+        fallback = SafestController(system, config.starts, config.seed, horizon, config.device)
+    else:
+        fallback = ExpertController(system, config.starts, config.seed, config.device)
+    return PredictiveSafetyFilter(system, nominal, fallback, horizon, every=config.filter_every)
 
 
 def evaluate_one(config: EvalConfig, system: TaskSystem, scene, checkpoint: Path | None) -> tuple[dict, object]:
     controller = _controller(config, system, checkpoint)
     starts = system.evaluation_starts(scene, config.starts)
-    max_steps = config.max_steps or system.preset.max_steps
+    max_steps = config.max_steps or system.evaluation_max_steps()
     plant = None
     if config.dynamics == "mujoco":
         from safegil_data.mujoco_scene import mujoco_plant
@@ -114,11 +140,12 @@ def evaluate_one(config: EvalConfig, system: TaskSystem, scene, checkpoint: Path
 def run(config: EvalConfig) -> Path:
     from pipelines.train import checkpoints
 
-    system = make_system(config.system)
-    if not isinstance(system, TaskSystem):
-        raise SafegilError(f"system {config.system!r} has no task to evaluate; choose one of: quadrotor, unicycle")
-    scene_path = config.scene or default_test_scene(config.system)
-    scene = load_scene(scene_path)
+    system = config.make_system()
+    if hasattr(system, "track_scene"):
+        scene, scene_path = system.track_scene(), system.track.source
+    else:
+        scene_path = config.scene or default_test_scene(config.system)
+        scene = load_scene(scene_path)
     ckpts = [None] if config.policy == "expert" else checkpoints(Path(config.policy))
     with staged_output(config.out_dir, overwrite=config.overwrite) as stage:
         per_checkpoint = []
@@ -130,7 +157,8 @@ def run(config: EvalConfig) -> Path:
                    ("success_rate", "collision_rate", "timeout_rate", "mean_min_margin_m", "mean_distance_m")}
         report = {**summary, "n_episodes": config.starts, "n_checkpoints": len(per_checkpoint),
                   "checkpoints": [m for m, _ in per_checkpoint], "config": to_jsonable(config),
-                  "scene_path": str(scene_path), "system": config.system, "policy": config.policy}
+                  "scene_path": str(scene_path), "system": config.system, "policy": config.policy,
+                  "system_config": system.describe()}
         if per_checkpoint and "safety_filter_override_rate" in per_checkpoint[0][0]:
             report["safety_filter_override_rate"] = float(np.mean([m["safety_filter_override_rate"]
                                                                    for m, _ in per_checkpoint]))
@@ -154,7 +182,8 @@ def _record(path: Path, system: TaskSystem, scene, result, name: str) -> None:
             zeros = np.zeros_like(actions)
             margin = system.margin(x[None], SceneBatch.from_scenes([scene]))[0].numpy()
             recorder.add_episode(i, scene, system.dt, states[:-1], margin, zeros, actions, rays,
-                                 obs[:, : rays.shape[1]], np.zeros((len(actions), 2), np.float32), outcome)
+                                 obs[:, : rays.shape[1]], np.zeros((len(actions), 2), np.float32), outcome,
+                                 outlines=system.outlines())
     finally:
         recorder.close()
 
@@ -162,26 +191,32 @@ def _record(path: Path, system: TaskSystem, scene, result, name: str) -> None:
 @one_line_errors
 def eval_command(
     policy: Annotated[str, typer.Option(help="Checkpoint (pretrained_model dir or `safegil train` output) or expert.")],
-    system: Annotated[str, typer.Option(help="quadrotor or unicycle.")],
+    system: Annotated[str, typer.Option(help="quadrotor, unicycle or racecar.")],
     out: Annotated[Path, typer.Option("--out", help="Output directory (metrics.json, eval.rrd).")],
     scene: Annotated[Path | None, typer.Option(help="Test scene JSON; default: the shipped test scene.")] = None,
+    track: Annotated[Path | None, typer.Option(help="racecar: F1TENTH centerline CSV; default: the shipped "
+                                                     "training track (the unseen one: assets/tracks/test).")] = None,
+    laps: Annotated[int | None, typer.Option(help="racecar: laps to complete (default 2).")] = None,
     starts: Annotated[int, typer.Option(help="Equally spaced lateral starts (paper: 100).")] = 100,
     max_steps: Annotated[int | None, typer.Option(help="Episode limit in steps; default: the preset.")] = None,
     dynamics: Annotated[str, typer.Option(help="model (the data's dynamics) or mujoco (sensors and contacts "
                                                "from a MuJoCo scene).")] = "model",
     safety_filter: Annotated[bool, typer.Option(help="Predictive safety filter (Sec. IV-C).")] = False,
-    filter_horizon: Annotated[int, typer.Option(help="Safety filter rollout, steps.")] = 15,
+    filter_horizon: Annotated[int | None, typer.Option(help="Safety filter rollout, steps; default: the system's "
+                                                            "(15; racecar 50).")] = None,
+    filter_every: Annotated[int, typer.Option(help="Steps between the filter's predictions.")] = 1,
     seed: Annotated[int, typer.Option(help="Seed of the expert's samples (expert and safety filter).")] = 0,
     record: Annotated[bool, typer.Option(help="Write eval.rrd.")] = True,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
 ) -> None:
     """Closed-loop rollouts from N starts: success, collision and timeout rates, margins, distance travelled."""
-    path = run(EvalConfig(policy=policy, system=system, out_dir=out, scene=scene, starts=starts, max_steps=max_steps,
-                          dynamics=dynamics, safety_filter=safety_filter, filter_horizon=filter_horizon, seed=seed,
-                          record=record, overwrite=overwrite))
+    path = run(EvalConfig(policy=policy, system=system, out_dir=out, scene=scene, track=track, laps=laps,
+                          starts=starts, max_steps=max_steps, dynamics=dynamics, safety_filter=safety_filter,
+                          filter_horizon=filter_horizon, filter_every=filter_every, seed=seed, record=record,
+                          overwrite=overwrite))
     m = json.loads((path / "metrics.json").read_text())
     extra = f", filter overrides {m['safety_filter_override_rate']:.1%}" if "safety_filter_override_rate" in m else ""
     typer.echo(f"{m['policy']} on {m['system']} ({m['n_checkpoints']} checkpoint(s), {m['n_episodes']} starts): "
                f"success {m['success_rate']:.1%}, collision {m['collision_rate']:.1%}, timeout "
-               f"{m['timeout_rate']:.1%}{extra}")
+               f"{m['timeout_rate']:.1%}, distance {m['mean_distance_m']:.1f} m{extra}")
     typer.echo(f"wrote {path}/metrics.json")

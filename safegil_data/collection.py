@@ -10,12 +10,12 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 import torch
 
 from safegil_data.errors import SafegilError
-from safegil_data.expert import SamplingMPCExpert
 from safegil_data.injectors import injector_names, make_injector
 from safegil_data.mppi import MPPIConfig
 from safegil_data.registry import make_system
@@ -23,6 +23,11 @@ from safegil_data.scenes import Scene, SceneBatch, load_scene
 from safegil_data.systems.task import ExpertConfig, TaskSystem
 
 TERMINATIONS = ("collision", "success", "timeout")
+ON_POLICY_METHODS = ("dagger",)  # rounds of learner rollouts relabeled by the expert (safegil_data.dagger)
+
+
+def method_names() -> list[str]:
+    return sorted([*injector_names(), *ON_POLICY_METHODS])
 
 
 @dataclass(frozen=True)
@@ -32,6 +37,7 @@ class CollectionConfig:
     episodes: int
     seed: int = 0
     scene: Path | None = None  # fixes the scene of every episode; None = sampled per episode
+    track: Path | None = None  # a track file for track-bound systems (racecar); None = the shipped training track
     d_bar_max_fraction: float | None = None  # d_bar_max / u_bar; None = the system's preset
     adversary: MPPIConfig | None = None  # None = the system's preset (N, H, K of the paper)
     expert: ExpertConfig | None = None  # None = the system's preset
@@ -41,11 +47,13 @@ class CollectionConfig:
     compile: bool = False  # torch.compile the adversary's rollout
 
     def __post_init__(self) -> None:
-        system = make_system(self.system)  # validates the name
+        make_system(self.system)  # validates the name
+        system = self.make_system()
         if not isinstance(system, TaskSystem):
-            raise SafegilError(f"system {self.system!r} has no task to demonstrate; choose one of: quadrotor, unicycle")
-        if self.method not in injector_names():
-            raise SafegilError(f"unknown method {self.method!r}; choose one of: {', '.join(injector_names())}")
+            raise SafegilError(f"system {self.system!r} has no task to demonstrate; choose one of: quadrotor, "
+                               "racecar, unicycle")
+        if self.method not in method_names():
+            raise SafegilError(f"unknown method {self.method!r}; choose one of: {', '.join(method_names())}")
         if self.episodes < 1:
             raise SafegilError(f"episodes={self.episodes} must be >= 1")
         if self.d_bar_max_fraction is not None and not 0 <= self.d_bar_max_fraction < 1:
@@ -60,8 +68,16 @@ class CollectionConfig:
         if self.scene is not None:
             load_scene(self.scene)  # a malformed file fails here, before any work
 
+    def make_system(self) -> TaskSystem:
+        """The system, bound to ``track`` when one is given (only track-bound systems accept one)."""
+        if self.track is None:
+            return make_system(self.system)
+        if self.system != "racecar":
+            raise SafegilError(f"--track is for the racecar; system {self.system!r} uses --scene")
+        return make_system(self.system, track=self.track)
+
     def resolved(self) -> ResolvedCollection:
-        system: TaskSystem = make_system(self.system)
+        system: TaskSystem = self.make_system()
         preset = system.preset
         return ResolvedCollection(
             config=self,
@@ -85,7 +101,8 @@ class ResolvedCollection:
 
     def to_dict(self) -> dict:
         out = asdict(self)
-        out["config"]["scene"] = None if self.config.scene is None else str(self.config.scene)
+        for key in ("scene", "track"):
+            out["config"][key] = None if getattr(self.config, key) is None else str(getattr(self.config, key))
         return out
 
 
@@ -126,37 +143,50 @@ class _EpisodeRandom:
         self.injector = torch.Generator().manual_seed(int(injector_ss.generate_state(1, np.uint64)[0] >> np.uint64(1)))
 
 
+class Actor(Protocol):
+    def __call__(self, x: torch.Tensor, obs: torch.Tensor, label: torch.Tensor,
+                 generators: list[torch.Generator]) -> torch.Tensor:
+        """What the system executes instead of clip(label + d): x (A, nx), obs (A, n_obs), label (A, nu)."""
+
+
 def collect(config: CollectionConfig, on_episode: Callable[[Episode], None] | None = None,
             on_step: Callable[[int], None] | None = None,
-            on_finish: Callable[[str], None] | None = None) -> list[Episode]:
+            on_finish: Callable[[str], None] | None = None, actor: Actor | None = None,
+            first_index: int = 0) -> list[Episode]:
     """Run the collection.
 
     Callbacks: ``on_step(frames)`` after each step, ``on_finish(termination)`` as each episode ends, and
     ``on_episode(episode)`` with finished episodes in index order (the deterministic write order).
+    ``actor`` (on-policy collection, DAgger) chooses the executed action; the label stays the expert's and the
+    recorded disturbance is what the actor added to it. ``first_index`` numbers the episodes from there.
     """
+    if config.method in ON_POLICY_METHODS and actor is None:
+        raise SafegilError(f"method {config.method!r} rolls out a learner: run it through safegil_data.dagger")
     resolved = config.resolved()
-    system: TaskSystem = make_system(config.system)
+    system: TaskSystem = config.make_system()
     fixed_scene = load_scene(config.scene) if config.scene is not None else None
     device = torch.device(config.device)
     d_bar_max = resolved.d_bar_max_fraction * system.u_half_range  # (nu,)
     options = {"mppi": resolved.adversary, "compile": config.compile} if config.method == "mpc-safegil" else {}
-    injector = make_injector(config.method, system, d_bar_max, device, **options)
-    expert = SamplingMPCExpert(system, resolved.expert, device)
+    injector = make_injector("none" if actor is not None else config.method, system, d_bar_max, device, **options)
+    expert = system.make_expert(resolved.expert, device)
     seeds = episode_seeds(config.seed, config.episodes)
     episodes: list[Episode] = []
     for lo in range(0, config.episodes, config.batch_size):
         wave = list(range(lo, min(lo + config.batch_size, config.episodes)))
         for episode in _run_wave(system, expert, injector, resolved, wave, seeds, fixed_scene, device, on_step,
-                                 on_finish):
+                                 on_finish, actor):
+            episode.index += first_index
             episodes.append(episode)
             if on_episode is not None:
                 on_episode(episode)
     return episodes
 
 
-def _run_wave(system: TaskSystem, expert: SamplingMPCExpert, injector, resolved: ResolvedCollection,
+def _run_wave(system: TaskSystem, expert, injector, resolved: ResolvedCollection,
               wave: list[int], seeds: list[int], fixed_scene: Scene | None, device: torch.device,
-              on_step: Callable[[int], None] | None, on_finish: Callable[[str], None] | None) -> list[Episode]:
+              on_step: Callable[[int], None] | None, on_finish: Callable[[str], None] | None,
+              actor: Actor | None = None) -> list[Episode]:
     randoms = [_EpisodeRandom(seeds[i]) for i in wave]
     scene_list = [fixed_scene if fixed_scene is not None else system.sample_scene(r.numpy) for r in randoms]
     starts = np.stack([system.sample_start(r.numpy, s) for r, s in zip(randoms, scene_list, strict=True)])
@@ -188,7 +218,11 @@ def _run_wave(system: TaskSystem, expert: SamplingMPCExpert, injector, resolved:
         margin = system.margin(x[:, None, :], scenes)[:, 0]  # (A,)
         label, plan = expert.act(x, scenes, task, plan, [randoms[i].expert for i in rows])  # (A, nu)
         d, bound, inj_state = injector.disturb(x, scenes, [randoms[i].injector for i in rows], inj_state)
-        applied = system.clip_control(label + d)  # (A, nu)
+        if actor is not None:
+            applied = system.clip_control(actor(x, obs, label, [randoms[i].injector for i in rows]))  # (A, nu)
+            d = applied - label  # (A, nu) how far the actor strayed from the expert
+        else:
+            applied = system.clip_control(label + d)  # (A, nu)
         for key, value in (("observation", obs), ("state", x), ("action", label), ("disturbance", d),
                            ("applied_action", applied), ("disturbance_bound", bound)):
             buffers[key][rows, t] = value.cpu().numpy()

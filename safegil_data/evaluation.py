@@ -10,7 +10,7 @@ import numpy as np
 import torch
 
 from safegil_data.errors import SafegilError
-from safegil_data.expert import SamplingMPCExpert
+from safegil_data.mppi import MPPIAdversary, MPPIConfig, shift_warm_start
 from safegil_data.scenes import Scene, SceneBatch
 from safegil_data.systems.task import TaskBatch, TaskSystem
 
@@ -52,7 +52,7 @@ class ExpertController:
     """The privileged MPC expert as the reference row; each rollout has its own generator."""
 
     def __init__(self, system: TaskSystem, batch: int, seed: int, device: str = "cpu") -> None:
-        self.expert = SamplingMPCExpert(system, system.preset.expert, device)
+        self.expert = system.make_expert(system.preset.expert, device)
         self.generators = [torch.Generator().manual_seed(seed * 100_003 + i) for i in range(batch)]
         self.plan = self.expert.initial_plan(batch)
         self.rows = torch.arange(batch)
@@ -67,22 +67,74 @@ class ExpertController:
         return action
 
 
-class PredictiveSafetyFilter:
-    """Sec. IV-C: keep the nominal control unless an H-step closed-loop rollout of it predicts a collision;
-    then use the safe MPC (the expert) instead. Counts how often it overrides."""
+class SafestController:
+    """The MPC that maximizes the minimum margin over its horizon, with the whole control range (the MPPI
+    adversary's w* with d_bar = 0): the safety filter's fallback for systems whose expert is no MPC."""
 
-    def __init__(self, system: TaskSystem, nominal: Controller, fallback: ExpertController, horizon: int) -> None:
-        if horizon < 1:
-            raise SafegilError(f"safety filter horizon={horizon} must be >= 1 step")
-        self.system, self.nominal, self.fallback, self.horizon = system, nominal, fallback, horizon
-        self.decisions = 0
-        self.overrides = 0
+    def __init__(self, system: TaskSystem, batch: int, seed: int, horizon: int, device: str = "cpu",
+                 num_samples: int = 500) -> None:
+        self.adversary = MPPIAdversary(system, MPPIConfig(num_samples=num_samples, horizon=horizon, top_k=10), device)
+        self.generators = [torch.Generator().manual_seed(seed * 100_003 + i) for i in range(batch)]
+        self.plan = system.u_center.to(device).expand(batch, horizon, -1).clone()  # (B, H, nu)
+        self.rows = torch.arange(batch)
 
     def select(self, rows: torch.Tensor) -> None:
+        self.rows = rows
+
+    def __call__(self, x, obs, scenes, task):
+        rows = self.rows.tolist()
+        result = self.adversary.solve(x, scenes, 0.0, generator=[self.generators[i] for i in rows],
+                                      warm_start=self.plan[self.rows])
+        self.plan[self.rows] = shift_warm_start(result.sequence)
+        return result.first_action  # (B, nu)
+
+
+class PredictiveSafetyFilter:
+    """Sec. IV-C: keep the nominal control unless an H-step closed-loop rollout of it predicts a collision;
+    then use the safe MPC (the expert, or the margin-maximizing MPC) instead. Counts how often it overrides.
+
+    ``every`` > 1 predicts once per ``every`` steps and holds the verdict in between (a filter running at a
+    lower rate than the control loop, as on a real car); 1 checks every step."""
+
+    def __init__(self, system: TaskSystem, nominal: Controller, fallback, horizon: int, every: int = 1) -> None:
+        if horizon < 1:
+            raise SafegilError(f"safety filter horizon={horizon} must be >= 1 step")
+        if every < 1:
+            raise SafegilError(f"safety filter every={every} must be >= 1 step")
+        self.system, self.nominal, self.fallback, self.horizon, self.every = system, nominal, fallback, horizon, every
+        self.decisions = 0
+        self.overrides = 0
+        self.calls = 0
+        self.unsafe: torch.Tensor | None = None  # (batch,) the held verdict per rollout
+        self.rows = None
+
+    def select(self, rows: torch.Tensor) -> None:
+        self.rows = rows
         self.fallback.select(rows)
 
     def __call__(self, x, obs, scenes, task):
         u = self.nominal(x, obs, scenes, task)  # (B, nu)
+        rows = self.rows if self.rows is not None else torch.arange(x.shape[0])
+        if self.unsafe is None:
+            self.unsafe = torch.zeros(int(rows.max()) + 1 if rows.numel() else 0, dtype=torch.bool)
+        if self.calls % self.every == 0:
+            self.unsafe[rows] = self._predict_collision(x, u, scenes, task).cpu()
+        self.calls += 1
+        unsafe = self.unsafe[rows].to(x.device)  # (B,)
+        self.decisions += int(x.shape[0])
+        self.overrides += int(unsafe.sum())
+        if isinstance(self.fallback, ExpertController):
+            safe_u = self.fallback(x, obs, scenes, task)  # every step: keeps the expert's plans warm
+            return torch.where(unsafe[:, None], safe_u, u)
+        if not bool(unsafe.any()):
+            return u
+        pick = torch.nonzero(unsafe)[:, 0]
+        self.fallback.select(rows[pick.cpu()])
+        u = u.clone()
+        u[pick] = self.fallback(x[pick], obs[pick], scenes.index(pick), task.index(pick))
+        return u
+
+    def _predict_collision(self, x, u, scenes, task) -> torch.Tensor:
         pred, worst = x, torch.full((x.shape[0],), float("inf"), device=x.device)
         step_u = u
         for k in range(self.horizon):  # the nominal policy in closed loop on the model
@@ -90,11 +142,7 @@ class PredictiveSafetyFilter:
                 step_u = self.nominal(pred, self.system.observe(pred, scenes, task.goals), scenes, task)
             pred = self.system.step(pred, step_u)  # (B, nx)
             worst = torch.minimum(worst, self.system.margin(pred[:, None], scenes)[:, 0])
-        unsafe = worst <= 0  # (B,)
-        safe_u = self.fallback(x, obs, scenes, task)  # keeps the fallback's plans warm
-        self.decisions += int(x.shape[0])
-        self.overrides += int(unsafe.sum())
-        return torch.where(unsafe[:, None], safe_u, u)
+        return worst <= 0  # (B,)
 
 
 @dataclass

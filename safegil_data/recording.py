@@ -82,6 +82,8 @@ TIME_TIMELINE = "time_s"
 TRAJECTORY_RGB = (255, 140, 0)
 ROBOT_RGB = (30, 30, 30)
 DISTURBANCE_RGB = POSITIVE_RGB
+RECORDED_PERIOD_S = 0.1  # recordings of faster systems keep one frame per this period
+MAX_RECORDED_BEAMS = 32
 
 
 def episode_path(index: int) -> str:
@@ -108,18 +110,31 @@ class CollectionRecorder:
 
     def add_episode(self, index: int, scene: Scene, dt: float, state: np.ndarray, safety_margin: np.ndarray,
                     disturbance: np.ndarray, action: np.ndarray, ray_angles: np.ndarray, ray_ranges: np.ndarray,
-                    disturbance_vectors: np.ndarray, termination: str) -> None:
-        """state (T, nx) with positions first; ray_angles, ray_ranges (T, R); disturbance_vectors (T, 2)."""
+                    disturbance_vectors: np.ndarray, termination: str, outlines: list[np.ndarray] = ()) -> None:
+        """state (T, nx) with positions first; ray_angles, ray_ranges (T, R); disturbance_vectors (T, 2);
+        outlines: closed polylines drawn with the scene (a track's edges)."""
         rr, rec = self._rr, self.rec
         root = episode_path(index)
-        length = len(state)
-        frames = np.arange(length)
+        # Fast systems (the racecar, 100 Hz, 108 beams) are kept at 10 Hz with at most ~32 beams drawn, so a
+        # recording of long rollouts stays small; the dataset itself has every frame.
+        stride = max(1, int(RECORDED_PERIOD_S / dt + 1e-9))
+        frames = np.arange(0, len(state), stride)
+        beams = np.arange(0, ray_angles.shape[1], max(1, ray_angles.shape[1] // MAX_RECORDED_BEAMS))
+        state, safety_margin, disturbance, action = state[frames], safety_margin[frames], disturbance[frames], \
+            action[frames]
+        ray_angles, ray_ranges = ray_angles[frames][:, beams], ray_ranges[frames][:, beams]
+        disturbance_vectors = disturbance_vectors[frames]
+        length = len(frames)
         times = [rr.TimeColumn(FRAME_TIMELINE, sequence=frames), rr.TimeColumn(TIME_TIMELINE, duration=frames * dt)]
         positions = state[:, :2]
         _log_obstacles(rec, rr, f"{root}/world/obstacles", scene)
+        if len(outlines):
+            rec.log(f"{root}/world/track", rr.LineStrips2D(list(outlines), colors=[OBSTACLE_RGB], radii=0.03),
+                    static=True)
         rec.log(f"{root}/world/trajectory", rr.LineStrips2D([positions], colors=[TRAJECTORY_RGB], radii=0.02),
                 static=True)
-        rec.log(f"{root}/summary", rr.TextDocument(f"episode {index}: {termination}, {length} frames"), static=True)
+        rec.log(f"{root}/summary", rr.TextDocument(f"episode {index}: {termination}, {len(frames) and frames[-1] + 1} "
+                                                    "frames"), static=True)
         rec.send_columns(f"{root}/world/robot", indexes=times,
                          columns=rr.Points2D.columns(positions=positions, radii=[0.08] * length,
                                                      colors=[ROBOT_RGB] * length))

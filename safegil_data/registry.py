@@ -9,7 +9,8 @@ from typing import Any
 from safegil_data.errors import SafegilError
 
 _SYSTEMS: dict[str, Callable[..., Any]] = {}
-_SYSTEM_MODULES = ("safegil_data.systems.dubins", "safegil_data.systems.unicycle", "safegil_data.systems.quadrotor")
+_SYSTEM_MODULES = ("safegil_data.systems.dubins", "safegil_data.systems.unicycle", "safegil_data.systems.quadrotor",
+                   "safegil_data.systems.racecar")
 
 
 def register_system(name: str):

@@ -63,6 +63,23 @@ class TaskSystem(System):
     preset: Preset
     grid: GridSpec  # the expert's cost-to-go grid
     collision_buffer_m: float  # the expert keeps this clearance when it can
+    safety_fallback = "expert"  # what the predictive safety filter switches to: the expert, or "safest" MPC
+
+    def make_expert(self, config, device: torch.device | str = "cpu"):
+        """The privileged expert for ``config`` (default: sampling-based MPC on ``expert_cost``)."""
+        from safegil_data.expert import SamplingMPCExpert
+
+        return SamplingMPCExpert(self, config, device)
+
+    safety_filter_horizon = 15  # steps the predictive safety filter looks ahead
+
+    def outlines(self) -> list[np.ndarray]:
+        """Closed polylines (P, 2) to draw with the scene (a race track's edges); none by default."""
+        return []
+
+    def evaluation_max_steps(self) -> int:
+        """The evaluation's episode limit when none is given."""
+        return self.preset.max_steps
 
     def goal_cells(self, x: np.ndarray, y: np.ndarray, goal: np.ndarray) -> np.ndarray:
         """Bool mask of grid cells that count as the goal (default: a 0.3 m disc)."""
