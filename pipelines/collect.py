@@ -110,6 +110,7 @@ def _collect_dagger(config: CollectConfig, system: TaskSystem, task: str, counts
                 writer.add(episode)
         finally:
             writer.close()
+        (data / SAFEGIL_DIR).mkdir(exist_ok=True)
         write_json(data / SAFEGIL_DIR / "config.json", {"repo_id": config.resolved_repo_id,
                                                         "config": {"system": system.name, "method": "dagger"}})
         out = train_run(TrainConfig(dataset=data, out_dir=scratch / f"round_{round_index}" / "train",

@@ -16,9 +16,9 @@ from safegil_data.errors import SafegilError
 from safegil_data.outputs import staged_output, write_json
 
 METRICS = ("success_rate", "collision_rate", "timeout_rate", "mean_min_margin_m", "mean_distance_m")
-ORDER = {"expert": 0, "none": 1, "mpc-safegil": 2, "gaussian": 3, "uniform": 4}
+ORDER = {"expert": 0, "none": 1, "mpc-safegil": 2, "gaussian": 3, "uniform": 4, "dagger": 5}
 LABEL = {"none": "BC", "mpc-safegil": "MPC-SafeGIL", "gaussian": "Gaussian", "uniform": "Uniform",
-         "expert": "expert"}
+         "dagger": "DAgger", "expert": "expert"}
 
 
 @dataclass(frozen=True)
@@ -37,12 +37,21 @@ def collect_rows(runs: Path) -> list[dict]:
         report = json.loads(path.read_text())
         config = report.get("config", {})
         for ckpt in report["checkpoints"]:
-            rows.append({"system": report["system"], "dynamics": config.get("dynamics", "model"),
+            rows.append({"system": _setting(report), "dynamics": config.get("dynamics", "model"),
                          "safety_filter": bool(config.get("safety_filter", False)),
                          "method": ckpt.get("method") or "?", "demonstrations": ckpt.get("demonstrations"),
                          "seed": ckpt.get("train_seed"), "source": str(path.parent),
                          **{k: ckpt[k] for k in METRICS}})
     return rows
+
+
+def _setting(report: dict) -> str:
+    """The system, with the track and laps for the racecar (its training and unseen tracks are separate rows)."""
+    described = report.get("system_config", {})
+    if "track" not in described:
+        return report["system"]
+    return f"{report['system']} ({Path(described['track']).stem.removesuffix('_centerline')}, {described['laps']} lap" \
+        f"{'s' if described['laps'] > 1 else ''})"
 
 
 def aggregate(rows: list[dict]) -> list[dict]:
@@ -63,7 +72,7 @@ def aggregate(rows: list[dict]) -> list[dict]:
 
 def markdown(table: list[dict]) -> str:
     lines = ["| system | dynamics | filter | method | demos | seeds | success | collision | timeout | "
-             "min margin (m) |", "|---|---|---|---|---:|---:|---:|---:|---:|---:|"]
+             "min margin (m) | distance (m) |", "|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|"]
 
     def pm(row, key, pct=True):
         m, s = row[key]["mean"], row[key]["std"]
@@ -73,7 +82,8 @@ def markdown(table: list[dict]) -> str:
         lines.append(f"| {r['system']} | {r['dynamics']} | {'yes' if r['safety_filter'] else 'no'} | "
                      f"{LABEL.get(r['method'], r['method'])} | {r['demonstrations'] or '-'} | {r['n_seeds']} | "
                      f"{pm(r, 'success_rate')} | {pm(r, 'collision_rate')} | {pm(r, 'timeout_rate')} | "
-                     f"{pm(r, 'mean_min_margin_m', pct=False)} |")
+                     f"{pm(r, 'mean_min_margin_m', pct=False)} | {r['mean_distance_m']['mean']:.1f} ± "
+                     f"{r['mean_distance_m']['std']:.1f} |")
     return "\n".join(lines)
 
 
@@ -88,8 +98,12 @@ def plot(path: Path, table: list[dict]) -> None:
         rows = [r for r in table if (r["system"], r["dynamics"], r["safety_filter"]) == (system, dynamics, flt)]
         counts = sorted({r["demonstrations"] for r in rows if r["demonstrations"] is not None})
         methods = sorted({r["method"] for r in rows if r["demonstrations"] is not None}, key=lambda m: ORDER.get(m, 9))
-        for ax, key, title in zip(ax_row, ("collision_rate", "success_rate"), ("collision rate", "success rate"),
-                                  strict=True):
+        # racing is scored by distance travelled (the paper's Fig. 6-7); the others by success
+        keys = ("collision_rate", "mean_distance_m") if system.startswith("racecar") else \
+            ("collision_rate", "success_rate")
+        for ax, key in zip(ax_row, keys, strict=True):
+            title = {"collision_rate": "collision rate", "success_rate": "success rate",
+                     "mean_distance_m": "distance travelled (m)"}[key]
             if len(counts) == 1:  # one data size: bars per method
                 bars = [next(r for r in rows if r["method"] == m and r["demonstrations"] is not None) for m in methods]
                 ax.bar([LABEL.get(m, m) for m in methods], [b[key]["mean"] for b in bars],
@@ -105,7 +119,9 @@ def plot(path: Path, table: list[dict]) -> None:
             for r in rows:
                 if r["demonstrations"] is None:
                     ax.axhline(r[key]["mean"], color="r", ls="--", lw=1, label=LABEL.get(r["method"], r["method"]))
-            ax.set(title=f"{system} ({dynamics}{', filter' if flt else ''}): {title}", ylabel=title, ylim=(-0.05, 1.05))
+            ax.set(title=f"{system} ({dynamics}{', filter' if flt else ''}): {title}", ylabel=title)
+            if key != "mean_distance_m":
+                ax.set_ylim(-0.05, 1.05)
             if ax.get_legend_handles_labels()[0]:
                 ax.legend(fontsize=8)
     fig.savefig(path, dpi=110)

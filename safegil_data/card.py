@@ -12,6 +12,7 @@ _METHODS = {
     "gaussian": "expert demonstrations with Gaussian action noise, N(0, (d_bar_max/2)^2) clipped to +-d_bar_max",
     "uniform": "expert demonstrations with uniform action noise, U(-d_bar_max, d_bar_max)",
     "mpc-safegil": "MPC-SafeGIL: expert demonstrations under the MPPI adversarial disturbance",
+    "dagger": "DAgger: rounds of learner rollouts (mixed with the expert) relabeled by the expert, aggregated",
 }
 
 
@@ -28,8 +29,14 @@ def write_card(root: Path, repo_id: str, system: TaskSystem, resolved, summary: 
         "adversary_mppi": resolved.adversary.to_dict() if config.method == "mpc-safegil" else None,
         "expert_mpc": resolved.expert.__dict__, "max_steps": resolved.max_steps,
         "scene": "fixed: " + str(config.scene) if config.scene else "sampled per episode",
+        **({"track": system.describe()["track"]} if hasattr(system, "track") else {}),
     }
     obs_names = ", ".join(system.observation_names[:3]) + ", ..."
+    expert = "pure pursuit on the track's centerline" if type(resolved.expert).__name__ == "PurePursuitConfig" \
+        else "sampling-based MPC"
+    how = ("the current learner drives (the expert's action is executed with probability beta**round); "
+           "`disturbance` is what the learner added to the label" if config.method == "dagger" else
+           "the injector adds a disturbance; the system steps with `applied_action = clip(action + disturbance)`")
     body = f"""
 # {repo_id}
 
@@ -40,8 +47,8 @@ Disturbance Injection*).
 - **Task:** {resolved.task}.
 - **Episodes:** {summary['episodes']} ({t['success']} success, {t['collision']} collision, {t['timeout']} timeout),
   **frames:** {summary['frames']:,} at {round(1 / system.dt)} fps.
-- **How it was made:** at every step a privileged sampling-based MPC expert (full state and scene) chooses
-  `action`; the injector adds a disturbance; the system steps with `applied_action = clip(action + disturbance)`.
+- **How it was made:** at every step a privileged expert ({expert}, full state and scene) chooses
+  `action`; {how}.
   The label is the expert's action, not the applied one, so the data teaches recoveries.
 
 ## Features
@@ -53,7 +60,7 @@ Disturbance Injection*).
 | `action` | the expert's label pi*(x_t): {', '.join(system.control_names)} |
 | `disturbance` | the injected disturbance d_t |
 | `applied_action` | clip(pi*(x_t) + d_t), what the system executed |
-| `safety_margin` | l(x_t), signed distance to the nearest obstacle (m), negative inside |
+| `safety_margin` | l(x_t), signed distance to the failure set (m): nearest obstacle, or track edge; negative inside |
 | `disturbance_bound` | d_bar used at the step (MPC-SafeGIL samples it from U(0, d_bar_max)) |
 
 Per-episode metadata (seed, termination, obstacles, scene, minimum margin) are extra columns `safegil/*` of

@@ -117,7 +117,12 @@ def signed_by_contact(margin: torch.Tensor, contact: np.ndarray) -> torch.Tensor
 
 
 def mujoco_plant(system: TaskSystem, scene: Scene, batch: int, seed: int = 0):
-    """The MuJoCo evaluation of a system: the 6-DoF quadrotor, or the model's dynamics in a MuJoCo scene."""
+    """The MuJoCo evaluation of a system: the 6-DoF quadrotor, the racecar on a walled track, or the model's
+    dynamics in a MuJoCo scene."""
+    if system.name == "racecar":
+        from safegil_data.mujoco_track import MujocoTrackPlant
+
+        return MujocoTrackPlant(system)
     if system.name == "quadrotor":
         from safegil_data.mujoco_quadrotor import MujocoQuadrotorPlant
 

@@ -102,10 +102,10 @@ def _host_fields(track: Track) -> tuple[np.ndarray, np.ndarray, tuple[float, flo
     xs, ys = np.meshgrid(x0 + FIELD_RESOLUTION_M * np.arange(cols), y0 + FIELD_RESOLUTION_M * np.arange(rows))
     cells = np.stack((xs.ravel(), ys.ravel()), axis=1)
 
-    # The track is the band of half-widths around its centerline: the signed distance to its edges is the
-    # width on the point's side minus its distance to the centerline. This stays right where an inner edge
-    # folds over itself in a hairpin tighter than the track is wide (Spielberg has one), where a distance to
-    # the edge polylines would not.
+    # The track is the band of widths around its centerline: the signed distance to its edges is the smaller
+    # of (left width - offset) and (right width + offset), the offset being the signed distance to the
+    # centerline. This stays right where an inner edge folds over itself in a hairpin tighter than the track
+    # is wide (Spielberg has one), where a distance to the edge polylines would not.
     center, s, tangent = track.resampled(CENTERLINE_SPACING_M)
     dist, nearest = cKDTree(center).query(cells, workers=-1)
     left_normal = np.stack((-tangent[:, 1], tangent[:, 0]), axis=1)
@@ -113,8 +113,9 @@ def _host_fields(track: Track) -> tuple[np.ndarray, np.ndarray, tuple[float, flo
     closed_s = np.concatenate((track.arc_length, [track.length_m]))
     width_left = np.interp(s, closed_s, np.concatenate((track.width_left, track.width_left[:1])))
     width_right = np.interp(s, closed_s, np.concatenate((track.width_right, track.width_right[:1])))
-    width = np.where(lateral >= 0, width_left[nearest], width_right[nearest])
-    sdf = (width - dist).reshape(rows, cols).astype(np.float32)
+    offset = np.where(lateral >= 0, dist, -dist)  # signed distance to the centerline, left positive
+    sdf = np.minimum(width_left[nearest] - offset, width_right[nearest] + offset).reshape(rows, cols)
+    sdf = sdf.astype(np.float32)
     angle = 2 * np.pi * s[nearest] / track.length_m
     phase = np.stack((np.cos(angle), np.sin(angle))).reshape(2, rows, cols).astype(np.float32)
     extent = ((cols - 1) * FIELD_RESOLUTION_M, (rows - 1) * FIELD_RESOLUTION_M)
