@@ -16,11 +16,12 @@ EPISODES ?= 40
 SEED ?= 0
 
 
-.PHONY: help setup test demo reproduce-quadrotor lint verify bench bench-collect bench-write collect inspect clean
+.PHONY: help setup test demo reproduce-quadrotor reproduce-racing lint verify bench bench-collect bench-write collect inspect clean
 
 help:
 	@echo "make demo          the whole pipeline on the embedded default, small and fast (installs first)"
 	@echo "make reproduce-quadrotor  the paper-scale quadrotor study with its report"
+	@echo "make reproduce-racing     the F1TENTH racing study (Sec. IV-C) with its report"
 	@echo "make test          the test suite (installs first)"
 	@echo "make setup         create $(VENV) with uv from uv.lock"
 	@echo "make verify        MPPI vs HJ on the Dubins car at the paper's settings -> $(OUT)/verify"
@@ -79,6 +80,40 @@ reproduce-quadrotor: setup
 	done
 	for d in model mujoco; do $(BIN)/safegil eval --policy expert --system quadrotor --starts 100 --dynamics $$d --out $(REPRO)/runs/$$d/expert --overwrite; done
 	$(BIN)/safegil report --runs $(REPRO)/runs --out $(REPRO)/report --overwrite
+
+# The F1TENTH racing study (Sec. IV-C): five methods on the shipped training track, two laps from 100 random
+# starts; the unseen track, one lap; the predictive safety filter (H = 50 steps, checked at 10 Hz) for BC and
+# MPC-SafeGIL. DAgger gets the same number of episodes in all, spread over its rounds.
+RACE := $(OUT)/reproduce_racing
+RACE_SEEDS ?= 0,1,2
+RACE_STEPS ?= 1000
+RACE_EPISODES ?= 12
+RACE_ROUNDS ?= 3
+RACE_HIDDEN ?= 256,256
+RACE_STARTS ?= 100
+RACE_METHODS := none mpc-safegil gaussian uniform dagger
+TEST_TRACK := safegil_data/assets/tracks/test_centerline.csv
+
+reproduce-racing: setup
+	for m in $(RACE_METHODS); do \
+	  if [ $$m = dagger ]; then n=$$(( $(RACE_EPISODES) / $(RACE_ROUNDS) )); else n=$(RACE_EPISODES); fi; \
+	  $(BIN)/safegil collect --system racecar --method $$m --episodes $$n --rounds $(RACE_ROUNDS) \
+	    --dagger-steps $(RACE_STEPS) --dagger-hidden $(RACE_HIDDEN) --seed $(SEED) --out $(RACE)/data/$$m --overwrite && \
+	  $(BIN)/safegil train --dataset $(RACE)/data/$$m --out $(RACE)/train/$$m --seeds $(RACE_SEEDS) \
+	    --steps $(RACE_STEPS) --hidden $(RACE_HIDDEN) --overwrite && \
+	  $(BIN)/safegil eval --policy $(RACE)/train/$$m --system racecar --starts $(RACE_STARTS) \
+	    --out $(RACE)/runs/train_track/$$m --overwrite --no-record && \
+	  $(BIN)/safegil eval --policy $(RACE)/train/$$m --system racecar --track $(TEST_TRACK) --laps 1 \
+	    --starts $(RACE_STARTS) --out $(RACE)/runs/test_track/$$m --overwrite --no-record || exit 1; \
+	done
+	for m in none mpc-safegil; do \
+	  $(BIN)/safegil eval --policy $(RACE)/train/$$m --system racecar --starts $(RACE_STARTS) --safety-filter \
+	    --filter-every 10 --out $(RACE)/runs/filter/$$m --overwrite --no-record || exit 1; \
+	done
+	$(BIN)/safegil eval --policy expert --system racecar --starts $(RACE_STARTS) --out $(RACE)/runs/train_track/expert --overwrite
+	$(BIN)/safegil eval --policy expert --system racecar --track $(TEST_TRACK) --laps 1 --starts $(RACE_STARTS) \
+	  --out $(RACE)/runs/test_track/expert --overwrite
+	$(BIN)/safegil report --runs $(RACE)/runs --out $(RACE)/report --overwrite
 
 verify: setup
 	$(BIN)/safegil verify dubins --out $(OUT)/verify --device $(DEVICE) --overwrite

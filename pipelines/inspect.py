@@ -40,8 +40,18 @@ def _load(root: Path) -> dict:
     return {"root": root, "name": root.name, "config": config, "info": info, "episodes": episodes,
             "margin": frames["safety_margin"].to_numpy().astype(np.float64), "state": state,
             "forward": None if forward is None else state[:, forward],
-            "episode_index": frames["episode_index"].to_numpy(),
+            "episode_index": frames["episode_index"].to_numpy(), "outlines": _outlines(config),
             "disturbance": np.stack(frames["disturbance"].to_numpy())}
+
+
+def _outlines(config: dict) -> list[np.ndarray]:
+    """A racing dataset's track edges, when its track file is still where it was collected from."""
+    track = config.get("system", {}).get("track")
+    if not track or not Path(track).is_file():
+        return []
+    from safegil_data.tracks import load_track
+
+    return [np.concatenate((e, e[:1])) for e in load_track(track).edges()]
 
 
 def _stats(data: dict) -> dict:
@@ -99,6 +109,8 @@ def _plot(path: Path, datasets: list[dict]) -> None:
             rows = d["episode_index"] == i
             if rows.any():
                 ax.plot(d["state"][rows, 0], d["state"][rows, 1], color=c, lw=1.5)
+        for outline in datasets[0]["outlines"]:
+            ax.plot(outline[:, 0], outline[:, 1], color="0.4", lw=0.8)
         for obstacle in datasets[0]["episodes"]["obstacles"][i]:
             ax.add_patch(plt.Circle(obstacle[:2], obstacle[2], color="0.6", alpha=0.6))
         ax.set(title=f"episode {i}", xlabel="x (m)", ylabel="y (m)")

@@ -18,13 +18,14 @@ from safegil_data.mppi import MPPIConfig
 from safegil_data.registry import register_system
 from safegil_data.scenes import Scene, SceneBatch
 from safegil_data.systems.dubins import wrap_angle
-from safegil_data.systems.planar import exclusive_cumsum
 from safegil_data.systems.task import Preset, TaskBatch, TaskSystem
 from safegil_data.track_field import build_field
 from safegil_data.tracks import Track, load_track, shipped_track
 
 WHEELBASE_M = 0.3302  # F1TENTH: lf + lr = 0.15875 + 0.17145 m
 MAX_STEERING_RAD = 0.4189
+MAX_STEERING_RATE_RAD_S = 3.2  # F1TENTH sv_max: the steering follows its command at most this fast
+MAX_ACCELERATION_M_S2 = 9.51  # F1TENTH a_max: the speed follows its command at most this fast
 LIDAR_BEAMS = 1080  # the F1TENTH simulator's scan
 LIDAR_FOV_RAD = math.radians(270.0)
 LIDAR_DOWNSAMPLE = 10  # the policy sees every 10th beam: 108 beams, 2.5 degrees apart
@@ -43,8 +44,8 @@ class PurePursuitConfig:
     """The expert: steer toward the centerline point ``lookahead_m`` ahead of the nearest waypoint."""
 
     lookahead_m: float = 2.0
-    speed_max_m_s: float = 5.0  # on straights
-    speed_min_m_s: float = 3.0  # at full steering lock
+    speed_max_m_s: float = 9.0  # on straights
+    speed_min_m_s: float = 5.0  # at full steering lock
     waypoint_spacing_m: float = 0.1
 
     def __post_init__(self) -> None:
@@ -58,15 +59,18 @@ class PurePursuitConfig:
 
 @register_system("racecar")
 class Racecar(TaskSystem):
-    """x = (px, py, theta, progress): rear-axle pose and the arc length driven along the track (laps count).
+    """x = (px, py, theta, v, delta, progress): rear-axle pose, speed, steering angle, and the arc length driven
+    along the track (laps count).
 
-    u = (steering, speed) in [-0.4189, 0.4189] rad x [-5, 20] m/s, dt = 0.01 s: p' = p + dt v (cos, sin)(theta),
-    theta' = theta + dt v tan(steering) / L with wheelbase L = 0.3302 m. The car is bound to one track (the
-    shipped training track unless ``track`` names another file); success is ``laps`` laps of progress.
+    u = (steering, speed) commands in [-0.4189, 0.4189] rad x [-5, 20] m/s, dt = 0.01 s. Kinematic single-track
+    model with F1TENTH's actuator limits: p' = p + dt v (cos, sin)(theta), theta' = theta + dt v tan(delta) / L
+    (wheelbase L = 0.3302 m); delta and v follow their commands at most 3.2 rad/s and 9.51 m/s^2 fast. The
+    car is bound to one track (the shipped training track unless ``track`` names another file); success is
+    ``laps`` laps of progress. Starts are at rest, as the F1TENTH simulator resets.
     """
 
     name = "racecar"
-    state_names = ("px_m", "py_m", "theta_rad", "progress_m")
+    state_names = ("px_m", "py_m", "theta_rad", "speed_m_s", "steering_rad", "progress_m")
     control_names = ("steering_rad", "speed_m_s")
     observation_names = tuple(f"lidar_{i:03d}_m" for i in range(POLICY_BEAMS))
     preset = Preset(
@@ -78,8 +82,10 @@ class Racecar(TaskSystem):
     )
     safety_fallback = "safest"  # the filter falls back on the MPC that maximizes the margin (Sec. IV-C)
     safety_filter_horizon = 50  # steps, 0.5 s (Sec. IV-C)
-    start_lateral_fraction = 0.3  # training starts: up to this fraction of the half-width off the centerline
-    start_heading_rad = 0.15
+    # Training starts: on the expert's line, as a demonstrator would start (a little spread so no two are the
+    # same); states away from it are what the disturbances are for.
+    start_lateral_fraction = 0.05  # of the half-width off the centerline, at most
+    start_heading_rad = 0.02
     min_eval_speed_m_s = 2.0  # evaluation timeout: laps at this speed
     # Task cost for a sampling-based MPC expert (pure pursuit is the default): progress, clearance, collision.
     buffer_m, buffer_weight, collision_penalty = 0.3, 20.0, 1000.0
@@ -101,37 +107,50 @@ class Racecar(TaskSystem):
                 "lidar": {"beams": LIDAR_BEAMS, "fov_deg": 270.0, "policy_beams": POLICY_BEAMS,
                           "max_range_m": LIDAR_MAX_RANGE_M}}
 
+    def _advance(self, px, py, theta, speed, steer, u_steer, u_speed):
+        """One step of the model on matching tensors; shared by ``step`` and the batched rollouts."""
+        px = px + self.dt * speed * torch.cos(theta)
+        py = py + self.dt * speed * torch.sin(theta)
+        theta = theta + self.dt * speed * torch.tan(steer) / WHEELBASE_M
+        steer = steer + (u_steer - steer).clamp(-self.max_steer_step, self.max_steer_step)
+        speed = speed + (u_speed - speed).clamp(-self.max_speed_step, self.max_speed_step)
+        return px, py, theta, speed, steer
+
+    @property
+    def max_steer_step(self) -> float:
+        return MAX_STEERING_RATE_RAD_S * self.dt  # rad per step
+
+    @property
+    def max_speed_step(self) -> float:
+        return MAX_ACCELERATION_M_S2 * self.dt  # m/s per step
+
     def step(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
-        theta = x[..., 2]  # (...)
-        steer, speed = u[..., 0], u[..., 1]  # (...)
-        px = x[..., 0] + self.dt * speed * torch.cos(theta)  # (...)
-        py = x[..., 1] + self.dt * speed * torch.sin(theta)  # (...)
-        heading = wrap_angle(theta + self.dt * speed * torch.tan(steer) / WHEELBASE_M)  # (...)
-        nxt = torch.stack((px, py), dim=-1)  # (..., 2)
-        gained = self.field(x.device).progress(x[..., :2], nxt)  # (...)
-        return torch.stack((px, py, heading, x[..., 3] + gained), dim=-1)  # (..., 4)
+        px, py, theta, speed, steer = self._advance(x[..., 0], x[..., 1], x[..., 2], x[..., 3], x[..., 4],
+                                                    u[..., 0], u[..., 1])  # (...) each
+        gained = self.field(x.device).progress(x[..., :2], torch.stack((px, py), dim=-1))  # (...)
+        return torch.stack((px, py, wrap_angle(theta), speed, steer, x[..., 5] + gained), dim=-1)  # (..., 6)
 
     def margin(self, x: torch.Tensor, scenes: SceneBatch) -> torch.Tensor:
         return self.field(x.device).margin(x[..., :2])  # (B, ...)
 
-    def _offsets(self, x0: torch.Tensor, controls: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        steer = controls[..., 0].transpose(1, 2)  # (B, H, N)
-        speed = controls[..., 1].transpose(1, 2)  # (B, H, N)
-        rate = torch.tan(steer).mul_(speed).div_(WHEELBASE_M)  # (B, H, N) heading rate
-        heading = exclusive_cumsum(rate, dim=1).mul_(self.dt).add_(x0[:, None, 2, None])  # (B, H, N) theta_k
-        offset_x = torch.cos(heading).mul_(speed).cumsum_(dim=1).mul_(self.dt)  # (B, H, N) px_{k+1} - px_0
-        offset_y = heading.sin_().mul_(speed).cumsum_(dim=1).mul_(self.dt)  # (B, H, N)
-        return offset_x, offset_y
+    def _positions(self, x0: torch.Tensor, controls: torch.Tensor) -> torch.Tensor:
+        """Positions after each of the H steps of open-loop controls (B, N, H, nu) from x0 (B, nx) -> (B, H, N, 2).
+
+        The actuator limits make the rollout sequential; each step works on all B x N samples at once."""
+        batch, samples, horizon, _ = controls.shape
+        state = [x0[:, i, None].expand(batch, samples) for i in range(5)]  # 5 x (B, N)
+        points = torch.empty(batch, horizon, samples, 2, device=x0.device)  # (B, H, N, 2)
+        for k in range(horizon):
+            state = self._advance(*state, controls[:, :, k, 0], controls[:, :, k, 1])  # 5 x (B, N)
+            points[:, k, :, 0], points[:, k, :, 1] = state[0], state[1]
+        return points
 
     def min_margin_along(self, x0: torch.Tensor, controls: torch.Tensor, scenes: SceneBatch) -> torch.Tensor:
-        offset_x, offset_y = self._offsets(x0, controls)  # (B, H, N) each
-        points = torch.stack((offset_x + x0[:, None, None, 0], offset_y + x0[:, None, None, 1]), dim=-1)
-        along = self.field(x0.device).margin(points).amin(dim=1)  # (B, N)
+        along = self.field(x0.device).margin(self._positions(x0, controls)).amin(dim=1)  # (B, N)
         return torch.minimum(along, self.margin(x0, scenes)[:, None])  # (B, N)
 
     def expert_cost(self, x0, controls, scenes, task):
-        offset_x, offset_y = self._offsets(x0, controls)  # (B, H, N) each
-        points = torch.stack((offset_x + x0[:, None, None, 0], offset_y + x0[:, None, None, 1]), dim=-1)
+        points = self._positions(x0, controls)  # (B, H, N, 2)
         field = self.field(x0.device)
         worst = torch.minimum(field.margin(points).amin(dim=1), self.margin(x0, scenes)[:, None])  # (B, N)
         gained = field.progress(x0[:, None, :2].expand_as(points[:, -1]), points[:, -1])  # (B, N)
@@ -165,7 +184,7 @@ class Racecar(TaskSystem):
         lateral = rng.uniform(-1, 1) * self.start_lateral_fraction * half
         pose = self.track.pose_at(np.array([s]), lateral)[0]
         heading = pose[2] + rng.uniform(-1, 1) * self.start_heading_rad
-        return np.array([pose[0], pose[1], wrap_angle(torch.tensor(heading)).item(), 0.0], np.float32)
+        return np.array([pose[0], pose[1], wrap_angle(torch.tensor(heading)).item(), 0.0, 0.0, 0.0], np.float32)
 
     def evaluation_starts(self, scene: Scene, count: int) -> np.ndarray:
         """Random places on the centerline, facing along: one per equal stretch of track (stratified, fixed
@@ -173,7 +192,7 @@ class Racecar(TaskSystem):
         rng = np.random.default_rng(int(scene.extra.get("start_seed", 0)))
         s = (np.arange(count) + rng.uniform(0, 1, count)) * self.track.length_m / count
         poses = self.track.pose_at(s)
-        return np.concatenate((poses, np.zeros((count, 1))), axis=1).astype(np.float32)
+        return np.concatenate((poses, np.zeros((count, 3))), axis=1).astype(np.float32)  # at rest
 
     def evaluation_max_steps(self) -> int:
         return int(math.ceil(self.laps * self.track.length_m / self.min_eval_speed_m_s / self.dt))
@@ -182,7 +201,7 @@ class Racecar(TaskSystem):
         return np.array([self.laps * self.track.length_m, 0.0], np.float32)
 
     def success(self, x: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
-        return x[:, 3] >= goals[:, 0]  # (B,)
+        return x[:, 5] >= goals[:, 0]  # (B,)
 
     ray_max_range_m = LIDAR_MAX_RANGE_M
 

@@ -33,14 +33,14 @@ def drive_a_lap(track, starts: int = 8):
 @pytest.mark.parametrize("name", ["train", "test"])
 def test_pure_pursuit_laps_the_shipped_tracks_without_leaving_them(name):
     car, x, worst = drive_a_lap(shipped_track(name))
-    assert (x[:, 3] >= car.track.length_m).all()  # a full lap of progress from every start
+    assert (x[:, 5] >= car.track.length_m).all()  # a full lap of progress from every start
     assert worst.min() > 0.5  # measured 1.03 m (train), 0.94 m (test) of the 1.1 m half-width
 
 
 @pytest.mark.skipif(not SPIELBERG.is_dir(), reason="the F1TENTH Spielberg track is not in ../shared here")
 def test_pure_pursuit_laps_the_real_spielberg_track():
     car, x, worst = drive_a_lap(SPIELBERG / "Spielberg_centerline.csv", starts=4)
-    assert (x[:, 3] >= car.track.length_m).all() and worst.min() > 0.3  # measured 0.72 m
+    assert (x[:, 5] >= car.track.length_m).all() and worst.min() > 0.3  # measured 0.72 m
 
 
 def test_observation_is_the_lidar_only():
@@ -62,7 +62,7 @@ def test_training_starts_are_on_the_track_and_seeded():
     b = np.stack([car.sample_start(np.random.default_rng(s), scene) for s in range(20)])
     np.testing.assert_array_equal(a, b)
     margin = car.margin(torch.from_numpy(a)[:, None], SceneBatch.from_scenes([scene]).expand(20))[:, 0]
-    assert (margin > 1.1 * 0.6).all()  # within 30 % of the half-width from the centerline
+    assert (margin > 1.1 * 0.9).all()  # within 5 % of the half-width from the centerline
 
 
 def test_adversary_pushes_toward_the_nearest_edge():
