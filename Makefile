@@ -82,8 +82,9 @@ reproduce-quadrotor: setup
 	$(BIN)/safegil report --runs $(REPRO)/runs --out $(REPRO)/report --overwrite
 
 # The F1TENTH racing study (Sec. IV-C): five methods on the shipped training track, two laps from 100 random
-# starts; the unseen track, one lap; the predictive safety filter (H = 50 steps, checked at 10 Hz) for BC and
-# MPC-SafeGIL. DAgger gets the same number of episodes in all, spread over its rounds.
+# starts; the unseen track, one lap, without and with the predictive safety filter (H = 50 steps, predicted at
+# 10 Hz) for BC and MPC-SafeGIL. DAgger gets the same number of episodes in all, spread over its rounds.
+# Torch runs on one thread per process: on 2 cores, two processes with two threads each thrash.
 RACE := $(OUT)/reproduce_racing
 RACE_SEEDS ?= 0,1,2
 RACE_STEPS ?= 1000
@@ -94,6 +95,7 @@ RACE_STARTS ?= 100
 RACE_METHODS := none mpc-safegil gaussian uniform dagger
 TEST_TRACK := safegil_data/assets/tracks/test_centerline.csv
 
+reproduce-racing: export OMP_NUM_THREADS := 1
 reproduce-racing: setup
 	for m in $(RACE_METHODS); do \
 	  if [ $$m = dagger ]; then n=$$(( $(RACE_EPISODES) / $(RACE_ROUNDS) )); else n=$(RACE_EPISODES); fi; \
@@ -107,8 +109,9 @@ reproduce-racing: setup
 	    --starts $(RACE_STARTS) --out $(RACE)/runs/test_track/$$m --overwrite --no-record || exit 1; \
 	done
 	for m in none mpc-safegil; do \
-	  $(BIN)/safegil eval --policy $(RACE)/train/$$m --system racecar --starts $(RACE_STARTS) --safety-filter \
-	    --filter-every 10 --out $(RACE)/runs/filter/$$m --overwrite --no-record || exit 1; \
+	  $(BIN)/safegil eval --policy $(RACE)/train/$$m --system racecar --track $(TEST_TRACK) --laps 1 \
+	    --starts $(RACE_STARTS) --safety-filter --filter-every 10 --out $(RACE)/runs/test_track_filter/$$m \
+	    --overwrite --no-record || exit 1; \
 	done
 	$(BIN)/safegil eval --policy expert --system racecar --starts $(RACE_STARTS) --out $(RACE)/runs/train_track/expert --overwrite
 	$(BIN)/safegil eval --policy expert --system racecar --track $(TEST_TRACK) --laps 1 --starts $(RACE_STARTS) \
