@@ -22,6 +22,7 @@ from safegil_data.evaluation import (
     SafestController,
     rollout,
 )
+from safegil_data.figures import plot_rollouts
 from safegil_data.outputs import staged_output, to_jsonable, write_json
 from safegil_data.registry import make_system
 from safegil_data.scenes import SceneBatch, load_scene, save_scene
@@ -165,8 +166,11 @@ def run(config: EvalConfig) -> Path:
         report["per_start"] = per_checkpoint[0][0]["per_start"]
         write_json(stage / "metrics.json", report)
         save_scene(scene, stage / "scene.json")
+        first = per_checkpoint[0][1]
+        plot_rollouts(stage / "rollouts.png", scene, system.outlines(), [s[:, :2] for s in first.states],
+                      first.outcome, title=f"{config.system}: {per_checkpoint[0][0]['checkpoint']}")
         if config.record:
-            _record(stage / "eval.rrd", system, scene, per_checkpoint[0][1], config.out_dir.name)
+            _record(stage / "eval.rrd", system, scene, first, config.out_dir.name)
     return config.out_dir
 
 
