@@ -90,3 +90,23 @@ def test_six_dof_quadrotor_collides_through_mujoco_contacts():
     result = rollout(system, straight, system.evaluation_starts(WALL_AHEAD, 3), WALL_AHEAD, max_steps=100,
                      plant=MujocoQuadrotorPlant(system, WALL_AHEAD, 3))
     assert result.outcome == ["collision"] * 3
+
+
+def test_the_racing_safety_filter_keeps_a_swerving_policy_on_the_track():
+    from safegil_data.evaluation import SafestController
+    from safegil_data.tracks import polar_track
+
+    car = make_system("racecar", track=polar_track("ring", 6.0, [], 2.0, spacing_m=0.2), laps=1)
+    scene = car.track_scene()
+
+    def swerve(x, obs, scenes, task):  # full right lock at 6 m/s: out of the counterclockwise ring
+        return torch.tensor([-0.4, 6.0]).expand(x.shape[0], -1)
+
+    starts = car.evaluation_starts(scene, 3)
+    plain = rollout(car, swerve, starts, scene, max_steps=100)
+    assert plain.outcome == ["collision"] * 3
+    filtered = PredictiveSafetyFilter(car, swerve, SafestController(car, 3, seed=0, horizon=30, num_samples=100),
+                                      horizon=30, every=10)
+    result = rollout(car, filtered, starts, scene, max_steps=100)
+    assert "collision" not in result.outcome and (result.min_margin > 0).all()
+    assert 0 < filtered.overrides < filtered.decisions
