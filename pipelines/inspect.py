@@ -35,7 +35,7 @@ def _load(root: Path) -> dict:
     frames = read_frames(root)
     episodes = read_episode_metadata(root)
     state_names = info["features"]["observation.environment_state"]["names"]
-    forward = next((i for i, n in enumerate(state_names) if n in ("vx_m_s", "v_m_s")), None)
+    forward = next((i for i, n in enumerate(state_names) if n in ("vx_m_s", "v_m_s", "speed_m_s")), None)
     state = np.stack(frames["observation.environment_state"].to_numpy())  # (F, nx)
     return {"root": root, "name": root.name, "config": config, "info": info, "episodes": episodes,
             "margin": frames["safety_margin"].to_numpy().astype(np.float64), "state": state,
