@@ -94,6 +94,9 @@ RACE_HIDDEN ?= 256,256
 RACE_STARTS ?= 100
 RACE_METHODS := none mpc-safegil gaussian uniform dagger
 TEST_TRACK := safegil_data/assets/tracks/test_centerline.csv
+# Optionally one more unseen track, e.g. the real F1TENTH Spielberg centerline:
+#   make reproduce-racing RACE_REAL_TRACK=../shared/data/f1tenth_racetracks/Spielberg/Spielberg_centerline.csv
+RACE_REAL_TRACK ?=
 
 reproduce-racing: export OMP_NUM_THREADS := 1
 reproduce-racing: setup
@@ -113,6 +116,9 @@ reproduce-racing: setup
 	    --starts $(RACE_STARTS) --safety-filter --filter-every 10 --out $(RACE)/runs/test_track_filter/$$m \
 	    --overwrite --no-record || exit 1; \
 	done
+	if [ -n "$(RACE_REAL_TRACK)" ]; then for m in $(RACE_METHODS); do \
+	  $(BIN)/safegil eval --policy $(RACE)/train/$$m --system racecar --track $(RACE_REAL_TRACK) --laps 1 \
+	    --starts 50 --out $(RACE)/runs/real_track/$$m --overwrite --no-record || exit 1; done; fi
 	$(BIN)/safegil eval --policy expert --system racecar --starts $(RACE_STARTS) --out $(RACE)/runs/train_track/expert --overwrite
 	$(BIN)/safegil eval --policy expert --system racecar --track $(TEST_TRACK) --laps 1 --starts $(RACE_STARTS) \
 	  --out $(RACE)/runs/test_track/expert --overwrite
