@@ -88,8 +88,10 @@ def checkpoint_provenance(checkpoint: Path | None) -> dict:
         root = Path(cfg.get("dataset", {}).get("root") or "")
         data_config = root / "safegil" / "config.json"
         if data_config.is_file():
-            collection = json.loads(data_config.read_text())["config"]
-            out.update(method=collection["method"], demonstrations=collection["episodes"], dataset=str(root))
+            saved = json.loads(data_config.read_text())
+            collection = saved["config"]
+            rounds = saved.get("dagger", {}).get("rounds", 1) if collection["method"] == "dagger" else 1
+            out.update(method=collection["method"], demonstrations=collection["episodes"] * rounds, dataset=str(root))
     return out
 
 

@@ -58,6 +58,7 @@ def test_train_eval_in_mujoco_and_report(dagger):
     assert result.exit_code == 0, result.output
     metrics = json.loads((dagger / "runs" / "dagger" / "metrics.json").read_text())
     assert metrics["checkpoints"][0]["method"] == "dagger" and "safety_filter_override_rate" in metrics
+    assert metrics["checkpoints"][0]["demonstrations"] == 4  # 2 rounds of 2 episodes
     result = invoke("report", "--runs", dagger / "runs", "--out", dagger / "report")
     assert result.exit_code == 0, result.output
     table = (dagger / "report" / "report.md").read_text()
