@@ -22,6 +22,13 @@ FLIGHT_HEIGHT_M = 0.5
 CYLINDER_HEIGHT_M = 2.0
 
 
+def floor_and_light(cx: float, cy: float, half_x: float, half_y: float, light_height_m: float) -> str:
+    """MJCF worldbody lines: a light above (cx, cy) and a floor plane that nothing collides with."""
+    return (f'    <light pos="{cx} {cy} {light_height_m}" dir="0 0 -1"/>\n'
+            f'    <geom name="floor" type="plane" size="{half_x} {half_y} 0.1" pos="{cx} {cy} 0" '
+            'rgba="0.9 0.9 0.9 1" contype="0" conaffinity="0"/>')
+
+
 def scene_mjcf(scene: Scene, system: TaskSystem) -> str:
     (x0, x1), (y0, y1) = scene.bounds or ((-1.0, 11.0), (-5.0, 5.0))
     cylinders = "\n".join(
@@ -41,9 +48,7 @@ def scene_mjcf(scene: Scene, system: TaskSystem) -> str:
     return f"""<mujoco model="{scene.name}">
   <option timestep="{system.dt}"/>
   <worldbody>
-    <light pos="{cx} {cy} 8" dir="0 0 -1"/>
-    <geom name="floor" type="plane" size="{hx + 2} {hy + 2} 0.1" pos="{cx} {cy} 0" rgba="0.9 0.9 0.9 1"
-          contype="0" conaffinity="0"/>
+{floor_and_light(cx, cy, hx + 2, hy + 2, 8.0)}
 {cylinders}
 {walls}
     <body name="robot" pos="0 0 {FLIGHT_HEIGHT_M}">

@@ -12,7 +12,7 @@ import math
 import numpy as np
 import torch
 
-from safegil_data.mujoco_scene import signed_by_contact
+from safegil_data.mujoco_scene import floor_and_light, signed_by_contact
 from safegil_data.scenes import SceneBatch
 from safegil_data.systems.racecar import LIDAR_DOWNSAMPLE, LIDAR_MAX_RANGE_M, Racecar, lidar_angles
 from safegil_data.tracks import Track
@@ -42,9 +42,7 @@ def track_mjcf(track: Track) -> str:
     return f"""<mujoco model="{track.name}">
   <compiler angle="radian"/>
   <worldbody>
-    <light pos="{cx} {cy} 20" dir="0 0 -1"/>
-    <geom name="floor" type="plane" size="{hx} {hy} 0.1" pos="{cx} {cy} 0" rgba="0.9 0.9 0.9 1"
-          contype="0" conaffinity="0"/>
+{floor_and_light(cx, cy, hx, hy, 20.0)}
 {wall_lines}
     <body name="car" pos="0 0 {LIDAR_HEIGHT_M}">
       <freejoint name="car"/>
