@@ -45,7 +45,9 @@ def test_dagger_collects_one_dataset_of_all_rounds(dagger):
     summary = json.loads((dagger / "dagger" / "safegil" / "summary.json").read_text())
     assert [r["episodes"] for r in summary["dagger_rounds"]] == [2, 4]
     assert not list(dagger.glob(".dagger*"))  # the intermediate learners' scratch is gone
-    assert (dagger / "dagger" / "safegil" / "recording.rrd").stat().st_size > 0
+    recording = (dagger / "dagger" / "safegil" / "recording.rrd").read_bytes()
+    for entity in (b"world/track", b"world/trajectory", b"world/rays", b"world/disturbance"):  # paths are plain text
+        assert entity in recording
 
 
 def test_train_eval_in_mujoco_and_report(dagger):
