@@ -75,11 +75,16 @@ class SafestController:
                  num_samples: int = 500) -> None:
         self.adversary = MPPIAdversary(system, MPPIConfig(num_samples=num_samples, horizon=horizon, top_k=10), device)
         self.generators = [torch.Generator().manual_seed(seed * 100_003 + i) for i in range(batch)]
-        self.plan = system.u_center.to(device).expand(batch, horizon, -1).clone()  # (B, H, nu)
+        self.center = system.u_center.to(device)  # (nu,)
+        self.plan = self.center.expand(batch, horizon, -1).clone()  # (B, H, nu)
         self.rows = torch.arange(batch)
 
     def select(self, rows: torch.Tensor) -> None:
         self.rows = rows
+
+    def reset(self, rows: torch.Tensor) -> None:
+        """Forget the plans of ``rows`` (they were idle while the nominal policy drove)."""
+        self.plan[rows] = self.center
 
     def __call__(self, x, obs, scenes, task):
         rows = self.rows.tolist()
@@ -114,9 +119,10 @@ class PredictiveSafetyFilter:
 
     def __call__(self, x, obs, scenes, task):
         u = self.nominal(x, obs, scenes, task)  # (B, nu)
-        rows = self.rows if self.rows is not None else torch.arange(x.shape[0])
+        rows = (self.rows if self.rows is not None else torch.arange(x.shape[0])).cpu()  # the verdicts live on CPU
         if self.unsafe is None:
             self.unsafe = torch.zeros(int(rows.max()) + 1 if rows.numel() else 0, dtype=torch.bool)
+            self.engaged = torch.zeros_like(self.unsafe)  # the fallback drove this row at the previous step
         if self.calls % self.every == 0:
             self.unsafe[rows] = self._predict_collision(x, u, scenes, task).cpu()
         self.calls += 1
@@ -126,8 +132,12 @@ class PredictiveSafetyFilter:
         if isinstance(self.fallback, ExpertController):
             safe_u = self.fallback(x, obs, scenes, task)  # every step: keeps the expert's plans warm
             return torch.where(unsafe[:, None], safe_u, u)
+        fresh = self.unsafe[rows] & ~self.engaged[rows]  # (B,) the fallback takes over again: its plan is stale
+        self.engaged[rows] = self.unsafe[rows]
         if not bool(unsafe.any()):
             return u
+        if bool(fresh.any()) and hasattr(self.fallback, "reset"):
+            self.fallback.reset(rows[fresh])
         pick = torch.nonzero(unsafe)[:, 0]
         self.fallback.select(rows[pick.cpu()])
         u = u.clone()
@@ -140,7 +150,7 @@ class PredictiveSafetyFilter:
         for k in range(self.horizon):  # the nominal policy in closed loop on the model
             if k:
                 step_u = self.nominal(pred, self.system.observe(pred, scenes, task.goals), scenes, task)
-            pred = self.system.step(pred, step_u)  # (B, nx)
+            pred = self.system.step(pred, self.system.clip_control(step_u))  # (B, nx)
             worst = torch.minimum(worst, self.system.margin(pred[:, None], scenes)[:, 0])
         return worst <= 0  # (B,)
 

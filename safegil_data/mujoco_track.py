@@ -25,7 +25,12 @@ CAR_MARKER_RADIUS_M = 0.01  # a contact starts within this distance of a wall
 
 def track_mjcf(track: Track) -> str:
     walls = []
+    tangents = np.concatenate([track.tangents()] * 2)  # (2P, 2) the driving direction at each edge segment
     for i, (x0, y0, x1, y1) in enumerate(track.edge_segments()):
+        if (x1 - x0) * tangents[i, 0] + (y1 - y0) * tangents[i, 1] <= 0:
+            # In a hairpin tighter than the track is wide the inner edge folds back over itself; the folded
+            # part runs against the driving direction and lies on the drivable band, so it gets no wall.
+            continue
         length = math.hypot(x1 - x0, y1 - y0)
         angle = math.atan2(y1 - y0, x1 - x0)
         side = -1.0 if i < len(track.centerline) else 1.0  # right edge: the wall lies to its right

@@ -38,7 +38,7 @@ class TrackField:
     length_m: float
 
     def _grid(self, points: torch.Tensor) -> torch.Tensor:
-        flat = points.reshape(1, -1, 1, 2)  # (1, P, 1, 2)
+        flat = points.reshape(1, -1, 1, 2).to(self.sdf.dtype)  # (1, P, 1, 2)
         scale = torch.tensor([2 / self.extent[0], 2 / self.extent[1]], device=points.device)
         offset = torch.tensor([self.origin[0], self.origin[1]], device=points.device)
         return (flat - offset) * scale - 1  # (1, P, 1, 2) in [-1, 1] on the grid
@@ -70,7 +70,7 @@ class TrackField:
 
         origins (B, 2) m, angles (B, R) world-frame rad -> (B, R) m, capped at max_range_m; 0 from off the track.
         """
-        direction = torch.stack((torch.cos(angles), torch.sin(angles)), dim=-1)  # (B, R, 2)
+        direction = torch.stack((torch.cos(angles), torch.sin(angles)), dim=-1).to(self.sdf.dtype)  # (B, R, 2)
         scale = torch.tensor([2 / self.extent[0], 2 / self.extent[1]], device=origins.device)  # (2,)
         start = self._grid(origins).reshape(-1, 1, 2).expand_as(direction)  # (B, R, 2) grid coordinates
         heading = (direction * scale).reshape(1, -1, 1, 2)  # (1, B R, 1, 2) grid units per meter

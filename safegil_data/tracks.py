@@ -46,8 +46,11 @@ class Track:
                              f"got shape {c.shape}")
         for key in ("width_right", "width_left"):
             w = np.asarray(getattr(self, key), np.float64)
-            if w.shape != (len(c),) or not np.all(np.isfinite(w)) or not np.all(w > 0):
-                raise TrackError(f"{self.name}: {key} must be {len(c)} finite widths > 0 m")
+            if w.shape != (len(c),):
+                raise TrackError(f"{self.name}: {key} must be {len(c)} widths, got shape {w.shape}")
+            bad = np.flatnonzero(~(np.isfinite(w) & (w > 0)))
+            if bad.size:
+                raise TrackError(f"{self.name}: {key}[{bad[0]}]={w[bad[0]]} must be a finite width > 0 m")
         if not np.all(np.isfinite(c)):
             raise TrackError(f"{self.name}: centerline has non-finite coordinates")
         if np.any(self.segment_lengths < 1e-6):
@@ -104,7 +107,7 @@ class Track:
 
     def pose_at(self, s_m: np.ndarray, lateral_m: np.ndarray | float = 0.0) -> np.ndarray:
         """(n, 3) poses (x, y, heading) at arc lengths s_m, shifted ``lateral_m`` to the left, facing along."""
-        s = np.mod(np.asarray(s_m, np.float64), self.length_m)
+        s = np.mod(np.atleast_1d(np.asarray(s_m, np.float64)), self.length_m)
         arc = self.arc_length
         seg = np.clip(np.searchsorted(arc, s, side="right") - 1, 0, len(arc) - 1)
         nxt = np.roll(self.centerline, -1, axis=0)

@@ -179,8 +179,9 @@ class Racecar(TaskSystem):
 
     def sample_start(self, rng: np.random.Generator, scene: Scene) -> np.ndarray:
         s = rng.uniform(0.0, self.track.length_m)
-        half = float(min(np.interp(s, self.track.arc_length, self.track.width_left),
-                         np.interp(s, self.track.arc_length, self.track.width_right)))
+        arc = np.append(self.track.arc_length, self.track.length_m)  # closed: the last segment ends at waypoint 0
+        half = float(min(np.interp(s, arc, np.append(self.track.width_left, self.track.width_left[0])),
+                         np.interp(s, arc, np.append(self.track.width_right, self.track.width_right[0]))))
         lateral = rng.uniform(-1, 1) * self.start_lateral_fraction * half
         pose = self.track.pose_at(np.array([s]), lateral)[0]
         heading = pose[2] + rng.uniform(-1, 1) * self.start_heading_rad
