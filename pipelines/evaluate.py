@@ -24,7 +24,7 @@ from safegil_data.evaluation import (
 )
 from safegil_data.figures import plot_rollouts
 from safegil_data.outputs import staged_output, to_jsonable, write_json
-from safegil_data.registry import make_system
+from safegil_data.registry import make_track_aware_system
 from safegil_data.scenes import SceneBatch, load_scene, save_scene
 from safegil_data.systems.task import TaskSystem
 
@@ -61,15 +61,13 @@ class EvalConfig:
             raise SafegilError(f"dynamics={self.dynamics!r} must be one of {', '.join(DYNAMICS)}")
         if self.policy != "expert" and not Path(self.policy).exists():
             raise SafegilError(f"policy checkpoint {self.policy!r} does not exist (or pass --policy expert)")
-        if (self.track is not None or self.laps is not None) and self.system != "racecar":
-            raise SafegilError(f"--track and --laps are for the racecar; system {self.system!r} uses --scene")
+        self.make_system()  # an unknown system, or --track / --laps for one without a track, fails here
         if self.scene is not None and self.system == "racecar":
             raise SafegilError("the racecar drives on a track: pass --track FILE (F1TENTH centerline CSV), "
                                "not --scene")
 
     def make_system(self) -> TaskSystem:
-        overrides = {k: v for k, v in (("track", self.track), ("laps", self.laps)) if v is not None}
-        system = make_system(self.system, **overrides)
+        system = make_track_aware_system(self.system, track=self.track, laps=self.laps)
         if not isinstance(system, TaskSystem):
             raise SafegilError(f"system {self.system!r} has no task to evaluate; choose one of: quadrotor, "
                                "racecar, unicycle")

@@ -51,7 +51,7 @@ def _outlines(config: dict) -> list[np.ndarray]:
         return []
     from safegil_data.tracks import load_track
 
-    return [np.concatenate((e, e[:1])) for e in load_track(track).edges()]
+    return load_track(track).outlines()
 
 
 def _stats(data: dict) -> dict:

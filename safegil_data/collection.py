@@ -18,7 +18,7 @@ import torch
 from safegil_data.errors import SafegilError
 from safegil_data.injectors import injector_names, make_injector
 from safegil_data.mppi import MPPIConfig
-from safegil_data.registry import make_system
+from safegil_data.registry import make_track_aware_system
 from safegil_data.scenes import Scene, SceneBatch, load_scene
 from safegil_data.systems.task import ExpertConfig, TaskSystem
 
@@ -47,8 +47,7 @@ class CollectionConfig:
     compile: bool = False  # torch.compile the adversary's rollout
 
     def __post_init__(self) -> None:
-        make_system(self.system)  # validates the name
-        system = self.make_system()
+        system = self.make_system()  # validates the name (and that only the racecar gets a track)
         if not isinstance(system, TaskSystem):
             raise SafegilError(f"system {self.system!r} has no task to demonstrate; choose one of: quadrotor, "
                                "racecar, unicycle")
@@ -70,11 +69,7 @@ class CollectionConfig:
 
     def make_system(self) -> TaskSystem:
         """The system, bound to ``track`` when one is given (only track-bound systems accept one)."""
-        if self.track is None:
-            return make_system(self.system)
-        if self.system != "racecar":
-            raise SafegilError(f"--track is for the racecar; system {self.system!r} uses --scene")
-        return make_system(self.system, track=self.track)
+        return make_track_aware_system(self.system, track=self.track)
 
     def resolved(self) -> ResolvedCollection:
         system: TaskSystem = self.make_system()

@@ -117,8 +117,9 @@ class CollectionRecorder:
         root = episode_path(index)
         # Fast systems (the racecar, 100 Hz, 108 beams) are kept at 10 Hz with at most ~32 beams drawn, so a
         # recording of long rollouts stays small; the dataset itself has every frame.
+        total = len(state)
         stride = max(1, int(RECORDED_PERIOD_S / dt + 1e-9))
-        frames = np.arange(0, len(state), stride)
+        frames = np.arange(0, total, stride)
         beams = np.arange(0, ray_angles.shape[1], max(1, ray_angles.shape[1] // MAX_RECORDED_BEAMS))
         state, safety_margin, disturbance, action = state[frames], safety_margin[frames], disturbance[frames], \
             action[frames]
@@ -133,8 +134,7 @@ class CollectionRecorder:
                     static=True)
         rec.log(f"{root}/world/trajectory", rr.LineStrips2D([positions], colors=[TRAJECTORY_RGB], radii=0.02),
                 static=True)
-        rec.log(f"{root}/summary", rr.TextDocument(f"episode {index}: {termination}, {len(frames) and frames[-1] + 1} "
-                                                    "frames"), static=True)
+        rec.log(f"{root}/summary", rr.TextDocument(f"episode {index}: {termination}, {total} frames"), static=True)
         rec.send_columns(f"{root}/world/robot", indexes=times,
                          columns=rr.Points2D.columns(positions=positions, radii=[0.08] * length,
                                                      colors=[ROBOT_RGB] * length))

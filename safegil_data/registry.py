@@ -33,6 +33,19 @@ def system_names() -> list[str]:
     return sorted(_SYSTEMS)
 
 
+TRACK_SYSTEMS = ("racecar",)  # systems bound to a race track (they take ``track`` and ``laps``)
+
+
+def make_track_aware_system(name: str, track=None, laps: int | None = None):
+    """``make_system`` with the CLI's --track / --laps, which only track-bound systems accept."""
+    overrides = {k: v for k, v in (("track", track), ("laps", laps)) if v is not None}
+    if overrides and name not in TRACK_SYSTEMS:
+        flags = " and ".join(f"--{k}" for k in overrides)
+        raise SafegilError(f"{flags} {'is' if len(overrides) == 1 else 'are'} for the racecar; system {name!r} "
+                           "uses --scene")
+    return make_system(name, **overrides)
+
+
 def make_system(name: str, **overrides: Any):
     """Build a registered system by name, with keyword overrides of its defaults."""
     _load_builtin()

@@ -83,6 +83,10 @@ class Track:
         return (self.centerline - self.width_right[:, None] * left_normal,
                 self.centerline + self.width_left[:, None] * left_normal)
 
+    def outlines(self) -> list[np.ndarray]:
+        """(right, left) edges as closed polylines (P + 1, 2), for drawing."""
+        return [np.concatenate((edge, edge[:1])) for edge in self.edges()]
+
     def edge_segments(self) -> np.ndarray:
         """(2P, 4) wall segments (x0, y0, x1, y1) along both edges."""
         parts = [np.concatenate((e, np.roll(e, -1, axis=0)), axis=1) for e in self.edges()]

@@ -167,7 +167,7 @@ class Racecar(TaskSystem):
         return TaskBatch(goals, torch.zeros(len(scenes), 1, 1, device=device))
 
     def outlines(self) -> list[np.ndarray]:
-        return [np.concatenate((edge, edge[:1])).astype(np.float32) for edge in self.track.edges()]
+        return [outline.astype(np.float32) for outline in self.track.outlines()]
 
     def track_scene(self) -> Scene:
         """The track as a scene: no cylinders, its bounds, and where it came from."""

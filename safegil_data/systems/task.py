@@ -64,14 +64,13 @@ class TaskSystem(System):
     grid: GridSpec  # the expert's cost-to-go grid
     collision_buffer_m: float  # the expert keeps this clearance when it can
     safety_fallback = "expert"  # what the predictive safety filter switches to: the expert, or "safest" MPC
+    safety_filter_horizon = 15  # steps the predictive safety filter looks ahead
 
     def make_expert(self, config, device: torch.device | str = "cpu"):
         """The privileged expert for ``config`` (default: sampling-based MPC on ``expert_cost``)."""
         from safegil_data.expert import SamplingMPCExpert
 
         return SamplingMPCExpert(self, config, device)
-
-    safety_filter_horizon = 15  # steps the predictive safety filter looks ahead
 
     def outlines(self) -> list[np.ndarray]:
         """Closed polylines (P, 2) to draw with the scene (a race track's edges); none by default."""
