@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import shutil
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,7 +19,7 @@ from safegil_data.dagger import DaggerConfig, run_dagger
 from safegil_data.dataset import DatasetWriter
 from safegil_data.errors import SafegilError
 from safegil_data.mppi import MPPIConfig
-from safegil_data.outputs import staged_output, write_json
+from safegil_data.outputs import check_not_overlapping, locked_area, staged_output, write_json
 from safegil_data.progress import collection_progress
 from safegil_data.systems.task import TaskSystem
 
@@ -39,6 +37,9 @@ class CollectConfig:
     overwrite: bool = False
     dagger: DaggerConfig = DaggerConfig()  # rounds, mixing and learner training of --method dagger
 
+    def __post_init__(self) -> None:
+        check_not_overlapping(self.out_dir, [self.collection.scene, self.collection.track])
+
     @property
     def resolved_repo_id(self) -> str:
         return self.repo_id or f"local/{self.collection.system}_{self.collection.method.replace('-', '_')}"
@@ -49,7 +50,8 @@ def run(config: CollectConfig) -> Path:
     system: TaskSystem = config.collection.make_system()
     on_policy = config.collection.method == "dagger"
     summary = {"terminations": {"collision": 0, "success": 0, "timeout": 0}, "frames": 0, "episodes": 0}
-    with staged_output(config.out_dir, overwrite=config.overwrite, create=False) as root:
+    with staged_output(config.out_dir, overwrite=config.overwrite, create=False,
+                       inputs=[config.collection.scene, config.collection.track]) as root:
         writer = DatasetWriter(root, config.resolved_repo_id, system, resolved.task, fast=config.fast_write)
         started = time.perf_counter()  # after lerobot's import (5 s), which is not collection work
         recorder = None
@@ -99,7 +101,6 @@ def _collect_dagger(config: CollectConfig, system: TaskSystem, task: str, counts
     from pipelines.train import run as train_run
     from safegil_data.evaluation import PolicyController
 
-    scratch = Path(tempfile.mkdtemp(prefix=f".{config.out_dir.name}.dagger-", dir=config.out_dir.parent))
     sizes: list[dict] = []
 
     def train(aggregate: list[Episode], round_index: int):
@@ -122,11 +123,9 @@ def _collect_dagger(config: CollectConfig, system: TaskSystem, task: str, counts
         sizes.append({"round": round_index, "episodes": len(aggregate),
                       "frames": int(sum(e.length for e in aggregate))})
 
-    try:
+    with locked_area(config.out_dir, "dagger") as scratch:
         episodes = run_dagger(config.collection, config.dagger, train, on_round=on_round, on_step=counts.step,
                               on_finish=counts.finish)
-    finally:
-        shutil.rmtree(scratch, ignore_errors=True)
     return episodes, sizes
 
 

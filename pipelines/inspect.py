@@ -12,7 +12,7 @@ import typer
 
 from pipelines._cli import one_line_errors
 from safegil_data.errors import SafegilError
-from safegil_data.outputs import staged_output, write_json
+from safegil_data.outputs import check_not_overlapping, staged_output, write_json
 
 NEAR_M = 0.2  # "near an obstacle": l(x) below this many meters
 
@@ -22,6 +22,9 @@ class InspectConfig:
     datasets: tuple[Path, ...]  # one, or two to compare (e.g. guided then vanilla)
     out_dir: Path
     overwrite: bool = False
+
+    def __post_init__(self) -> None:
+        check_not_overlapping(self.out_dir, self.datasets)
 
 
 def _load(root: Path) -> dict:
@@ -122,7 +125,7 @@ def _plot(path: Path, datasets: list[dict]) -> None:
 def run(config: InspectConfig) -> Path:
     datasets = [_load(Path(p)) for p in config.datasets]
     stats = [_stats(d) for d in datasets]
-    with staged_output(config.out_dir, overwrite=config.overwrite) as stage:
+    with staged_output(config.out_dir, overwrite=config.overwrite, inputs=config.datasets) as stage:
         write_json(stage / "inspect.json", {"datasets": stats})
         _plot(stage / "inspect.png", datasets)
     return config.out_dir

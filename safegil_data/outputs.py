@@ -1,46 +1,143 @@
-"""Writing artifacts safely: staged into a hidden sibling directory, moved into place only when complete."""
+"""Writing artifacts safely: staged into a hidden sibling directory, moved into place only when complete.
+
+Every staging area (``.NAME.partial-*``, and scratch areas such as DAgger's ``.NAME.dagger-*``) holds a lock file
+that its run keeps ``flock``-ed while it lives. The kernel drops the lock when the process dies, however it dies
+(kill -9 included), so a later run can tell a live writer from a dead one's leftovers without guessing from pids.
+"""
 
 from __future__ import annotations
 
 import contextlib
 import dataclasses
+import fcntl
 import json
+import os
 import shutil
+import sys
 import tempfile
-from collections.abc import Iterator
+import time
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 from safegil_data.errors import SafegilError
 
+LOCK_FILE = "lock"
+STAGING_KINDS = ("partial", "dagger")  # the hidden areas a run keeps beside its target
+UNLOCKED_GRACE_S = 30.0  # an area younger than this with no lock file yet may be a run that is starting up
+
 
 def check_output_dir(out_dir: Path, overwrite: bool) -> None:
+    if out_dir.exists() and not out_dir.is_dir():
+        raise SafegilError(f"output path {str(out_dir)!r} is a file, not a directory; choose a directory path")
     if out_dir.exists() and not overwrite:
         raise SafegilError(f"output directory {str(out_dir)!r} already exists; pass --overwrite to replace it")
-    if out_dir.exists() and not out_dir.is_dir():
-        raise SafegilError(f"output path {str(out_dir)!r} exists and is not a directory")
+
+
+def check_not_overlapping(out_dir: Path, inputs: Iterable[Path | str | None]) -> None:
+    """Refuse an output that is, contains or lies inside an input: replacing it would destroy the input."""
+    out = Path(out_dir).resolve()
+    for given in inputs:
+        if given is None:
+            continue
+        path = Path(given).resolve()
+        if out == path or out in path.parents or path in out.parents:
+            raise SafegilError(f"--out {str(out_dir)!r} overlaps the input {str(given)!r} (it is, contains or lies "
+                               "inside it); choose an output outside every input")
+
+
+def _area_is_live(area: Path) -> tuple[bool, str]:
+    """(live, pid) of a staging area: live while its run holds the lock."""
+    try:
+        fd = os.open(area / LOCK_FILE, os.O_RDWR)
+    except FileNotFoundError:
+        try:
+            young = time.time() - area.stat().st_mtime < UNLOCKED_GRACE_S
+        except FileNotFoundError:  # its run finished and removed it meanwhile
+            return False, "?"
+        return young, "?"
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True, os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+    finally:
+        os.close(fd)  # closing drops the probe's lock, if it took one
+    return False, "?"
+
+
+def claim_staging_areas(out_dir: Path) -> None:
+    """Fail if a live run is writing ``out_dir``; remove (and say so, in one line) what dead runs left behind."""
+    parent = out_dir.parent
+    if not parent.is_dir():
+        return
+    prefixes = tuple(f".{out_dir.name}.{kind}-" for kind in STAGING_KINDS)
+    stale = []
+    for area in sorted(p for p in parent.iterdir() if p.name.startswith(prefixes) and p.is_dir()):
+        live, pid = _area_is_live(area)
+        if live:
+            raise SafegilError(f"another run (pid {pid}) is writing {str(out_dir)!r} (staging area {area.name}); "
+                               "wait for it to finish or choose another --out")
+        stale.append(area)
+    for area in stale:
+        shutil.rmtree(area, ignore_errors=True)
+    if stale:
+        print(f"note: removed {len(stale)} stale staging area(s) of {str(out_dir)!r} left by a run that was killed "
+              f"({', '.join(a.name for a in stale)})", file=sys.stderr)
 
 
 @contextlib.contextmanager
-def staged_output(out_dir: Path, *, overwrite: bool = False, create: bool = True) -> Iterator[Path]:
-    """Yield a staging directory beside ``out_dir``; on success it replaces ``out_dir``, on any error it goes.
+def locked_area(out_dir: Path, kind: str) -> Iterator[Path]:
+    """A hidden, locked directory ``.NAME.<kind>-XXXX`` beside ``out_dir``, removed on every exit path."""
+    try:
+        out_dir.parent.mkdir(parents=True, exist_ok=True)
+        area = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.{kind}-", dir=out_dir.parent))
+    except OSError as err:
+        raise SafegilError(f"cannot write beside {str(out_dir)!r}: {err.strerror or err}") from None
+    fd = os.open(area / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        os.write(fd, str(os.getpid()).encode())
+        yield area
+    finally:
+        shutil.rmtree(area, ignore_errors=True)
+        os.close(fd)
 
-    An interrupted run (Ctrl-C included) leaves ``out_dir`` as it was: never a half-written artifact.
+
+@contextlib.contextmanager
+def staged_output(out_dir: Path, *, overwrite: bool = False, create: bool = True,
+                  inputs: Iterable[Path | str | None] = ()) -> Iterator[Path]:
+    """Yield a staging directory beside ``out_dir``; on success it takes ``out_dir``'s place, on any error it goes.
+
+    An interrupted run (Ctrl-C, SIGTERM, kill -9) leaves ``out_dir`` as it was: never a half-written artifact.
+    Only what was checked at the start is ever replaced: a directory that appears at ``out_dir`` while the run
+    works is an error at the end, not deleted, and a second run for the same target fails at its start.
     ``create=False`` yields a path that does not exist yet (for writers that insist on creating their root).
+    ``inputs`` are paths the run reads: an ``out_dir`` overlapping any of them is refused.
     """
     out_dir = Path(out_dir)
+    check_not_overlapping(out_dir, inputs)
     check_output_dir(out_dir, overwrite)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    holder = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.partial-", dir=out_dir.parent))
-    stage = holder / out_dir.name
-    if create:
-        stage.mkdir()
-    try:
+    claim_staging_areas(out_dir)
+    existed = out_dir.exists()
+    with locked_area(out_dir, "partial") as holder:
+        stage = holder / out_dir.name
+        if create:
+            stage.mkdir()
         yield stage
-        if out_dir.exists():
-            shutil.rmtree(out_dir)
-        stage.rename(out_dir)
-    finally:
-        shutil.rmtree(holder, ignore_errors=True)
+        if out_dir.exists() or out_dir.is_symlink():
+            if not existed:
+                raise SafegilError(f"{str(out_dir)!r} appeared while this run was working; it was left untouched "
+                                   "and this run's result discarded (rerun with --overwrite to replace it)")
+            os.rename(out_dir, holder / "replaced")  # checked at the start and --overwrite given: goes with holder
+        try:
+            os.rename(stage, out_dir)  # fails on a non-empty directory that appeared since the check above
+        except OSError:
+            kept = ""
+            if (holder / "replaced").exists():  # never lose the replaced output to this race
+                kept_at = out_dir.with_name(f"{out_dir.name}.replaced-{os.getpid()}")
+                os.rename(holder / "replaced", kept_at)
+                kept = f"; the output it was to replace is kept at {str(kept_at)!r}"
+            raise SafegilError(f"{str(out_dir)!r} appeared while this run was moving its result into place; it was "
+                               f"left untouched{kept}") from None
 
 
 def to_jsonable(value):

@@ -88,7 +88,8 @@ def test_inspect_compares_guided_and_vanilla(pair, tmp_path):
 
 
 def test_inspect_rejects_a_directory_that_is_no_dataset(tmp_path):
-    result = invoke("inspect", tmp_path, "--out", tmp_path / "o")
+    (tmp_path / "plain").mkdir()
+    result = invoke("inspect", tmp_path / "plain", "--out", tmp_path / "o")
     assert result.exit_code == 2 and "is not a LeRobot dataset" in result.output
 
 
