@@ -284,6 +284,92 @@ def run_write(config: WriteBenchConfig) -> Path:
     return config.out_dir
 
 
+@dataclass(frozen=True)
+class TrainBenchConfig:
+    out_dir: Path
+    batches: tuple[int, ...] = (64, 256, 1024)
+    episodes: int = 80  # quadrotor demonstrations in the benchmark dataset (the paper's count)
+    fast_steps: int = 1000  # optimizer steps timed on the fast path (each measurement)
+    default_frames: int = 8192  # lerobot's default path is timed over this many frames (steps = frames / batch)
+    seed: int = 0
+    overwrite: bool = False
+
+    def __post_init__(self) -> None:
+        if not self.batches or min(self.batches) < 1:
+            raise SafegilError(f"batches={self.batches} must be one or more sizes >= 1")
+        if self.episodes < 1 or self.fast_steps < 1 or self.default_frames < 1:
+            raise SafegilError(f"episodes={self.episodes}, fast_steps={self.fast_steps} and default_frames="
+                               f"{self.default_frames} must be >= 1")
+
+
+def run_train(config: TrainBenchConfig) -> Path:
+    """Optimizer steps/s of lerobot's training loop on a quadrotor dataset: the fast data path vs the default.
+
+    Each rate is (steps_long - steps_short) / (seconds_long - seconds_short) of two whole `train` runs, so
+    the set-up both share (dataset load, policy, checkpoint writing) cancels out.
+    """
+    from pipelines import collect as collect_stage
+    from pipelines import train as train_stage
+    from safegil_data.collection import CollectionConfig
+
+    def seconds(stage: Path, name: str, steps: int, batch: int, fast: bool) -> float:
+        out = stage / "runs" / name
+        start = time.perf_counter()
+        train_stage.run(train_stage.TrainConfig(dataset=stage / "dataset", out_dir=out, seeds=(config.seed,),
+                                                steps=steps, batch_size=batch, fast_data=fast, log_freq=0))
+        elapsed = time.perf_counter() - start
+        shutil.rmtree(out)
+        return elapsed
+
+    with staged_output(config.out_dir, overwrite=config.overwrite) as stage:
+        collect_stage.run(collect_stage.CollectConfig(
+            out_dir=stage / "dataset", record=False,
+            collection=CollectionConfig("quadrotor", "none", config.episodes, seed=config.seed)))
+        seconds(stage, "warm-up", 2, 64, True)  # first-call imports and allocations are nobody's step time
+        rows = []
+        with progress_bar("bench train", 2 * len(config.batches), "measurements") as advance:
+            for batch in config.batches:
+                rate = {}
+                for fast, steps in ((True, config.fast_steps), (False, max(4, config.default_frames // batch))):
+                    short = max(1, steps // 10)
+                    t_short = seconds(stage, "short", short, batch, fast)
+                    t_long = seconds(stage, "long", short + steps, batch, fast)
+                    rate[fast] = steps / max(t_long - t_short, 1e-9)
+                    advance(1)
+                rows.append({"batch": batch, "safegil_steps_per_s": rate[True],
+                             "lerobot_default_steps_per_s": rate[False], "speedup": rate[True] / rate[False]})
+        shutil.rmtree(stage / "dataset")
+        shutil.rmtree(stage / "runs", ignore_errors=True)
+        write_json(stage / "bench_train.json", {"rows": rows, "config": to_jsonable(config),
+                                                "threads": torch.get_num_threads(),
+                                                "dataset": f"quadrotor, method none, {config.episodes} episodes"})
+    return config.out_dir
+
+
+@cli.command("train")
+@one_line_errors
+def train_command(
+    out: Annotated[Path, typer.Option("--out", help="Output directory (bench_train.json).")],
+    batches: Annotated[str, typer.Option(help="Batch sizes, comma-separated.")] = "64,256,1024",
+    episodes: Annotated[int, typer.Option(help="Quadrotor demonstrations in the benchmark dataset.")] = 80,
+    fast_steps: Annotated[int, typer.Option(help="Steps timed on the fast path per measurement.")] = 1000,
+    overwrite: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
+) -> None:
+    """Training steps/s through lerobot's loop: safegil's in-memory batches vs lerobot's per-item loading."""
+    try:
+        sizes = tuple(int(b) for b in batches.split(","))
+    except ValueError:
+        raise SafegilError(f"--batches={batches!r} must be comma-separated integers") from None
+    path = run_train(TrainBenchConfig(out_dir=out, batches=sizes, episodes=episodes, fast_steps=fast_steps,
+                                      overwrite=overwrite))
+    r = json.loads((path / "bench_train.json").read_text())
+    typer.echo("| batch | safegil steps/s | lerobot default steps/s | speedup |\n|---:|---:|---:|---:|")
+    for row in r["rows"]:
+        typer.echo(f"| {row['batch']} | {row['safegil_steps_per_s']:,.1f} | {row['lerobot_default_steps_per_s']:,.1f} "
+                   f"| {row['speedup']:.1f}x |")
+    typer.echo(f"wrote {path}/bench_train.json")
+
+
 @cli.command("collect")
 @one_line_errors
 def collect_command(

@@ -13,7 +13,8 @@ import typer
 
 from pipelines._cli import one_line_errors
 from safegil_data.errors import SafegilError
-from safegil_data.outputs import staged_output, to_jsonable, write_json
+from safegil_data.outputs import check_not_overlapping, staged_output, to_jsonable, write_json
+from safegil_data.provenance import PROVENANCE, data_provenance
 
 CHECKPOINT = Path("checkpoints") / "last" / "pretrained_model"
 
@@ -30,11 +31,15 @@ class TrainConfig:
     activation: str = "tanh"
     device: str = "cpu"
     log_freq: int = 500
-    num_workers: int = 0  # lerobot data-loader workers; each costs ~10 s to start, worth it for long runs
+    num_workers: int = 0  # lerobot data-loader workers (default path only); each costs seconds to start
+    fast_data: bool = True  # state-only datasets: frames in memory, a batch is one indexing operation
     overwrite: bool = False
     extra: dict = field(default_factory=dict)  # more SafegilMLPConfig fields
 
     def __post_init__(self) -> None:
+        # resolved: the checkpoint records where its data is, whatever the caller's working directory
+        object.__setattr__(self, "dataset", Path(self.dataset).resolve())
+        object.__setattr__(self, "out_dir", Path(self.out_dir))
         if not (self.dataset / "meta" / "info.json").is_file():
             raise SafegilError(f"dataset {str(self.dataset)!r} is not a LeRobot dataset (no meta/info.json)")
         if not self.seeds:
@@ -43,6 +48,7 @@ class TrainConfig:
             raise SafegilError(f"steps={self.steps} and batch_size={self.batch_size} must be >= 1")
         if not self.lr > 0:
             raise SafegilError(f"lr={self.lr} must be > 0")
+        check_not_overlapping(self.out_dir, [self.dataset])
 
 
 def dataset_identity(dataset: Path) -> tuple[str, str]:
@@ -63,20 +69,23 @@ def train_one(config: TrainConfig, seed: int, output_dir: Path) -> Path:
 
     import policies  # noqa: F401  (registers the plugin)
     from policies.configuration_safegil_mlp import SafegilMLPConfig
+    from safegil_data.training import lerobot_training_data
 
     repo_id, system = dataset_identity(config.dataset)
     policy = SafegilMLPConfig(device=config.device, push_to_hub=False, hidden_dims=list(config.hidden_dims),
                               activation=config.activation, optimizer_lr=config.lr, system=system, **config.extra)
-    train(TrainPipelineConfig(
-        dataset=DatasetConfig(repo_id=repo_id, root=str(config.dataset)), policy=policy,
-        output_dir=output_dir, steps=config.steps, batch_size=config.batch_size, num_workers=config.num_workers,
-        log_freq=config.log_freq, save_freq=config.steps, seed=seed))
+    with lerobot_training_data(fast=config.fast_data):
+        train(TrainPipelineConfig(
+            dataset=DatasetConfig(repo_id=repo_id, root=str(config.dataset)), policy=policy,
+            output_dir=output_dir, steps=config.steps, batch_size=config.batch_size, num_workers=config.num_workers,
+            log_freq=config.log_freq, save_freq=config.steps, seed=seed))
+    write_json(output_dir / CHECKPOINT / PROVENANCE, {**data_provenance(config.dataset), "train_seed": seed})
     return output_dir / CHECKPOINT
 
 
 def run(config: TrainConfig) -> Path:
     timings = {}
-    with staged_output(config.out_dir, overwrite=config.overwrite) as stage:
+    with staged_output(config.out_dir, overwrite=config.overwrite, inputs=[config.dataset]) as stage:
         for seed in config.seeds:
             start = time.perf_counter()
             train_one(config, seed, stage / f"seed_{seed}")

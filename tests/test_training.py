@@ -1,0 +1,84 @@
+"""The fast training data path: the same batches as lerobot's default path, hence the same weights."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import load_file
+from torch.utils.data import DataLoader
+
+from pipelines import collect, train
+from pipelines.collect import CollectConfig
+from safegil_data.collection import CollectionConfig
+from safegil_data.training import InMemoryFrames, fast_path_supported
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    root = tmp_path_factory.mktemp("fast") / "data"
+    collect.run(CollectConfig(out_dir=root, collection=CollectionConfig(system="quadrotor", method="gaussian",
+                                                                        episodes=3, seed=4), record=False))
+    return root
+
+
+def _lerobot_dataset(root):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    return LeRobotDataset("local/quadrotor_gaussian", root=root)
+
+
+def test_fast_batch_equals_lerobots_default_batch(dataset):
+    ds = _lerobot_dataset(dataset)
+    fast = InMemoryFrames(ds)
+    indices = torch.randperm(len(ds), generator=torch.Generator().manual_seed(0))[:37].tolist()
+    expected = next(iter(DataLoader(ds, batch_size=37, sampler=indices)))  # lerobot's path: items, then collate
+    got = next(iter(DataLoader(fast, batch_size=37, sampler=indices)))
+    assert sorted(got) == sorted(expected)
+    for key, value in expected.items():
+        if isinstance(value, torch.Tensor):
+            assert got[key].dtype == value.dtype and got[key].shape == value.shape, key
+            assert torch.equal(got[key], value), key
+        else:
+            assert got[key] == value, key
+    assert fast.meta is ds.meta and len(fast) == len(ds)
+
+
+def test_datasets_with_delta_windows_take_the_default_path(dataset):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    windowed = LeRobotDataset("local/quadrotor_gaussian", root=dataset, delta_timestamps={"action": [0.0, 1 / 15]})
+    assert fast_path_supported(_lerobot_dataset(dataset)) and not fast_path_supported(windowed)
+    with pytest.raises(ValueError, match="delta windows"):
+        InMemoryFrames(windowed)
+
+
+def _weights(out):
+    (ckpt,) = train.checkpoints(out)
+    return load_file(ckpt / "model.safetensors")
+
+
+def test_fast_path_trains_bit_identical_weights_to_the_default_path_and_to_itself(dataset, tmp_path):
+    def run(name, fast, seed=3):
+        return _weights(train.run(train.TrainConfig(dataset=dataset, out_dir=tmp_path / name, seeds=(seed,),
+                                                    steps=25, batch_size=16, fast_data=fast)))
+
+    fast_a, fast_b, default, other_seed = run("a", True), run("b", True), run("d", False), run("s", True, seed=4)
+    for key in fast_a:
+        assert torch.equal(fast_a[key], fast_b[key]), key  # same seed, same data, same device
+        assert torch.equal(fast_a[key], default[key]), key  # the same batches as lerobot's own data path
+    assert not all(torch.equal(fast_a[k], other_seed[k]) for k in fast_a)  # the seed matters
+    assert np.isfinite(torch.cat([v.flatten() for v in fast_a.values()]).numpy()).all()
+
+
+def test_a_checkpoint_keeps_its_provenance_whatever_the_working_directory(dataset, tmp_path, monkeypatch):
+    from safegil_data.provenance import checkpoint_provenance
+
+    monkeypatch.chdir(dataset.parent)
+    out = train.run(train.TrainConfig(dataset=Path(dataset.name), out_dir=tmp_path / "t", seeds=(5,), steps=2,
+                                      batch_size=8))
+    monkeypatch.chdir(tmp_path)  # evaluated from elsewhere
+    (ckpt,) = train.checkpoints(out)
+    found = checkpoint_provenance(ckpt)
+    assert found["method"] == "gaussian" and found["demonstrations"] == 3 and found["system"] == "quadrotor"
+    assert found["train_seed"] == 5 and Path(found["dataset"]) == dataset.resolve()
