@@ -23,9 +23,12 @@ from safegil_data.evaluation import (
     rollout,
 )
 from safegil_data.figures import plot_rollouts
-from safegil_data.outputs import staged_output, to_jsonable, write_json
+from safegil_data.outputs import check_not_overlapping, staged_output, to_jsonable, write_json
+from safegil_data.progress import progress_bar
+from safegil_data.provenance import checkpoint_provenance
 from safegil_data.registry import make_track_aware_system
 from safegil_data.scenes import SceneBatch, load_scene, save_scene
+from safegil_data.suites import suite_cases
 from safegil_data.systems.task import TaskSystem
 
 DYNAMICS = ("model", "mujoco")
@@ -40,10 +43,12 @@ class EvalConfig:
     policy: str  # a checkpoint (pretrained_model dir or `safegil train` output) or "expert"
     system: str
     out_dir: Path
-    scene: Path | None = None  # default: the shipped test scene of the system
-    track: Path | None = None  # racecar: the track (default: the shipped training track)
+    scenes: tuple[Path, ...] = ()  # scene files; default: the shipped test scene (none when a suite is asked for)
+    tracks: tuple[Path, ...] = ()  # racecar: track files (default: the shipped training track)
     laps: int | None = None  # racecar: laps to complete (default 2)
-    starts: int = 100
+    suite: int = 0  # unseen scenes drawn from the training distribution (safegil_data.suites)
+    scene_seed: int = 0  # the suite's seed: its streams never coincide with a collection's
+    starts: int = 100  # per scene or track
     max_steps: int | None = None  # default: the system's preset timeout
     dynamics: str = "model"
     safety_filter: bool = False
@@ -55,139 +60,221 @@ class EvalConfig:
     overwrite: bool = False
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "scenes", tuple(Path(p) for p in self.scenes))
+        object.__setattr__(self, "tracks", tuple(Path(p) for p in self.tracks))
         if self.starts < 1:
             raise SafegilError(f"starts={self.starts} must be >= 1")
+        if self.suite < 0 or self.scene_seed < 0:
+            raise SafegilError(f"--scenes={self.suite} and --scene-seed={self.scene_seed} must be >= 0")
         if self.dynamics not in DYNAMICS:
             raise SafegilError(f"dynamics={self.dynamics!r} must be one of {', '.join(DYNAMICS)}")
+        if self.filter_every < 1:
+            raise SafegilError(f"--filter-every={self.filter_every} must be >= 1 (steps between predictions)")
         if self.policy != "expert" and not Path(self.policy).exists():
             raise SafegilError(f"policy checkpoint {self.policy!r} does not exist (or pass --policy expert)")
-        self.make_system()  # an unknown system, or --track / --laps for one without a track, fails here
-        if self.scene is not None and self.system == "racecar":
-            raise SafegilError("the racecar drives on a track: pass --track FILE (F1TENTH centerline CSV), "
-                               "not --scene")
+        for path in (*self.scenes, *self.tracks):
+            if not path.is_file():
+                raise SafegilError(f"{str(path)!r} is not a file")
+        check_not_overlapping(self.out_dir, self.inputs)
+        system = self.make_system()  # an unknown system, or --track / --laps for one without a track, fails here
+        if not system.scene_suites and (self.scenes or self.suite):
+            raise SafegilError(f"system {self.system!r} drives on a track: pass --track FILE (F1TENTH centerline "
+                               "CSV, may be repeated), not --scene or --scenes")
 
-    def make_system(self) -> TaskSystem:
-        system = make_track_aware_system(self.system, track=self.track, laps=self.laps)
+    @property
+    def inputs(self) -> list[Path | None]:
+        return [None if self.policy == "expert" else Path(self.policy), *self.scenes, *self.tracks]
+
+    def make_system(self, track: Path | None = None) -> TaskSystem:
+        system = make_track_aware_system(self.system, track=track or (self.tracks[0] if self.tracks else None),
+                                         laps=self.laps)
         if not isinstance(system, TaskSystem):
             raise SafegilError(f"system {self.system!r} has no task to evaluate; choose one of: quadrotor, "
                                "racecar, unicycle")
         return system
 
 
-def checkpoint_provenance(checkpoint: Path | None) -> dict:
-    """Which data and seed a checkpoint came from: method, number of demonstrations, training seed."""
-    if checkpoint is None:
-        return {"checkpoint": "expert", "method": "expert", "demonstrations": None, "train_seed": None}
-    out = {"checkpoint": str(checkpoint), "method": None, "demonstrations": None, "train_seed": None}
-    train_config = checkpoint / "train_config.json"
-    if train_config.is_file():
-        cfg = json.loads(train_config.read_text())
-        out["train_seed"] = cfg.get("seed")
-        root = Path(cfg.get("dataset", {}).get("root") or "")
-        data_config = root / "safegil" / "config.json"
-        if data_config.is_file():
-            saved = json.loads(data_config.read_text())
-            collection = saved["config"]
-            rounds = saved.get("dagger", {}).get("rounds", 1) if collection["method"] == "dagger" else 1
-            out.update(method=collection["method"], demonstrations=collection["episodes"] * rounds, dataset=str(root))
-    return out
+@dataclass
+class EvalCase:
+    """One scene (or track) of an evaluation, with its system and starts."""
+
+    name: str
+    system: TaskSystem
+    scene: object
+    source: str  # the scene or track file, or how the suite scene was drawn
+    starts: np.ndarray  # (S, nx)
 
 
-def _controller(config: EvalConfig, system: TaskSystem, checkpoint: Path | None):
+def evaluation_cases(config: EvalConfig) -> list[EvalCase]:
+    """The scenes (or tracks) of an evaluation, in a fixed order: files as given, then the suite."""
+    base = config.make_system()
+    if not base.scene_suites:  # track-bound: one system per track
+        cases = []
+        for track in config.tracks or (None,):
+            system = config.make_system(track)
+            scene = system.track_scene()
+            cases.append(EvalCase(scene.name, system, scene, str(system.track.source),
+                                  system.evaluation_starts(scene, config.starts)))
+        return cases
+    files = config.scenes or (() if config.suite else (default_test_scene(config.system),))
+    cases = []
+    for path in files:
+        scene = load_scene(path)
+        cases.append(EvalCase(scene.name, base, scene, str(path), base.evaluation_starts(scene, config.starts)))
+    for scene, starts in suite_cases(base, config.suite, config.scene_seed, config.starts):
+        cases.append(EvalCase(scene.name, base, scene, f"suite (scene seed {config.scene_seed})", starts))
+    return cases
+
+
+def evaluation_label(config: EvalConfig, cases: list[EvalCase]) -> str:
+    """What the rows of a report are evaluated on: one scene or track, or a suite."""
+    if config.suite and not config.scenes:
+        return f"suite of {config.suite} scenes (seed {config.scene_seed})"
+    names = [c.name for c in cases]
+    laps = f", {cases[0].system.laps} lap{'s' if cases[0].system.laps > 1 else ''}" \
+        if hasattr(cases[0].system, "laps") else ""
+    return (names[0] if len(names) == 1 else f"{len(names)} {'tracks' if laps else 'scenes'}: "
+            + " + ".join(names)) + laps
+
+
+def _controller(config: EvalConfig, system: TaskSystem, checkpoint: Path | None, batch: int):
     if checkpoint is None:
-        return ExpertController(system, config.starts, config.seed, config.device)
+        return ExpertController(system, batch, config.seed, config.device)
     nominal = PolicyController(checkpoint, system, config.device)
     if not config.safety_filter:
         return nominal
     horizon = config.filter_horizon or system.safety_filter_horizon
     if system.safety_fallback == "safest":
-        fallback = SafestController(system, config.starts, config.seed, horizon, config.device)
+        fallback = SafestController(system, batch, config.seed, horizon, config.device)
     else:
-        fallback = ExpertController(system, config.starts, config.seed, config.device)
+        fallback = ExpertController(system, batch, config.seed, config.device)
     return PredictiveSafetyFilter(system, nominal, fallback, horizon, every=config.filter_every)
 
 
-def evaluate_one(config: EvalConfig, system: TaskSystem, scene, checkpoint: Path | None) -> tuple[dict, object]:
-    controller = _controller(config, system, checkpoint)
-    starts = system.evaluation_starts(scene, config.starts)
+RATES = ("success_rate", "collision_rate", "timeout_rate", "mean_min_margin_m", "mean_distance_m")
+
+
+def _rates(outcomes: list[str], min_margin: np.ndarray, distance: np.ndarray) -> dict:
+    n = len(outcomes)
+    return {"success_rate": outcomes.count("success") / n, "collision_rate": outcomes.count("collision") / n,
+            "timeout_rate": outcomes.count("timeout") / n, "n_episodes": n,
+            "mean_min_margin_m": float(np.mean(min_margin)), "mean_distance_m": float(np.mean(distance))}
+
+
+def evaluate_case(config: EvalConfig, case: EvalCase, checkpoint: Path | None) -> tuple[dict, object]:
+    system, scene, starts = case.system, case.scene, case.starts
+    controller = _controller(config, system, checkpoint, len(starts))
     max_steps = config.max_steps or system.evaluation_max_steps()
     plant = None
     if config.dynamics == "mujoco":
         from safegil_data.mujoco_scene import mujoco_plant
 
-        plant = mujoco_plant(system, scene, config.starts, seed=config.seed)
+        plant = mujoco_plant(system, scene, len(starts), seed=config.seed)
     start = time.perf_counter()
     result = rollout(system, controller, starts, scene, max_steps, config.device, plant=plant)
-    seconds = time.perf_counter() - start
-    n = len(result.outcome)
-    metrics = {
-        "success_rate": result.outcome.count("success") / n,
-        "collision_rate": result.outcome.count("collision") / n,
-        "timeout_rate": result.outcome.count("timeout") / n,
-        "n_episodes": n,
-        "mean_min_margin_m": float(np.mean(result.min_margin)),
-        "mean_distance_m": float(np.mean(result.distance)),
-        "per_start": [{"start": [float(v) for v in s], "outcome": o, "steps": int(k), "min_margin_m": float(m),
-                       "distance_m": float(d)}
-                      for s, o, k, m, d in zip(starts, result.outcome, result.steps, result.min_margin,
-                                               result.distance, strict=True)],
-        "seconds": seconds,
-    }
+    metrics = {"scene": case.name, "source": case.source, **_rates(result.outcome, result.min_margin,
+                                                                    result.distance),
+               "seconds": time.perf_counter() - start}
+    metrics["per_start"] = [{"scene": case.name, "start": [float(v) for v in s], "outcome": o, "steps": int(k),
+                             "min_margin_m": float(m), "distance_m": float(d)}
+                            for s, o, k, m, d in zip(starts, result.outcome, result.steps, result.min_margin,
+                                                     result.distance, strict=True)]
     if isinstance(controller, PredictiveSafetyFilter):
-        metrics["safety_filter_override_rate"] = controller.overrides / max(controller.decisions, 1)
+        metrics["overrides"], metrics["decisions"] = controller.overrides, controller.decisions
     return metrics, result
+
+
+def evaluate_checkpoint(config: EvalConfig, cases: list[EvalCase], checkpoint: Path | None) -> tuple[dict, list]:
+    """Every case for one checkpoint: totals over all starts (today's fields) plus per-scene rates."""
+    per_scene, results = [], []
+    for case in cases:
+        metrics, result = evaluate_case(config, case, checkpoint)
+        per_scene.append(metrics)
+        results.append(result)
+    per_start = [s for m in per_scene for s in m["per_start"]]
+    totals = _rates([s["outcome"] for s in per_start], np.array([s["min_margin_m"] for s in per_start]),
+                    np.array([s["distance_m"] for s in per_start]))
+    out = {**totals, "seconds": sum(m["seconds"] for m in per_scene), "per_start": per_start,
+           "per_scene": [{k: v for k, v in m.items() if k not in ("per_start", "overrides", "decisions")}
+                         for m in per_scene]}
+    if "overrides" in per_scene[0]:
+        out["safety_filter_override_rate"] = sum(m["overrides"] for m in per_scene) / max(
+            sum(m["decisions"] for m in per_scene), 1)
+    return out, results
 
 
 def run(config: EvalConfig) -> Path:
     from pipelines.train import checkpoints
 
-    system = config.make_system()
-    if hasattr(system, "track_scene"):
-        scene, scene_path = system.track_scene(), system.track.source
-    else:
-        scene_path = config.scene or default_test_scene(config.system)
-        scene = load_scene(scene_path)
+    cases = evaluation_cases(config)
     ckpts = [None] if config.policy == "expert" else checkpoints(Path(config.policy))
-    with staged_output(config.out_dir, overwrite=config.overwrite) as stage:
+    with staged_output(config.out_dir, overwrite=config.overwrite, inputs=config.inputs) as stage:
         per_checkpoint = []
-        for ckpt in ckpts:
-            metrics, result = evaluate_one(config, system, scene, ckpt)
-            metrics.update(checkpoint_provenance(ckpt))
-            per_checkpoint.append((metrics, result))
-        summary = {k: float(np.mean([m[k] for m, _ in per_checkpoint])) for k in
-                   ("success_rate", "collision_rate", "timeout_rate", "mean_min_margin_m", "mean_distance_m")}
-        report = {**summary, "n_episodes": config.starts, "n_checkpoints": len(per_checkpoint),
+        with progress_bar(f"eval {config.system}", len(ckpts), "checkpoints") as advance:
+            for ckpt in ckpts:
+                metrics, results = evaluate_checkpoint(config, cases, ckpt)
+                metrics.update(checkpoint_provenance(ckpt))
+                per_checkpoint.append((metrics, results))
+                advance(1)
+        summary = {k: float(np.mean([m[k] for m, _ in per_checkpoint])) for k in RATES}
+        first_system = cases[0].system
+        report = {**summary, "n_episodes": sum(len(c.starts) for c in cases), "n_checkpoints": len(per_checkpoint),
+                  "n_scenes": len(cases), "evaluation": evaluation_label(config, cases),
+                  "primary_metric": first_system.primary_metric,
                   "checkpoints": [m for m, _ in per_checkpoint], "config": to_jsonable(config),
-                  "scene_path": str(scene_path), "system": config.system, "policy": config.policy,
-                  "system_config": system.describe()}
-        if per_checkpoint and "safety_filter_override_rate" in per_checkpoint[0][0]:
+                  "scenes": [{"name": c.name, "source": c.source} for c in cases],
+                  "scene_path": cases[0].source, "system": config.system, "policy": config.policy,
+                  "system_config": first_system.describe()}
+        if "safety_filter_override_rate" in per_checkpoint[0][0]:
             report["safety_filter_override_rate"] = float(np.mean([m["safety_filter_override_rate"]
                                                                    for m, _ in per_checkpoint]))
         report["per_start"] = per_checkpoint[0][0]["per_start"]
-        write_json(stage / "metrics.json", report)
-        save_scene(scene, stage / "scene.json")
-        first = per_checkpoint[0][1]
-        plot_rollouts(stage / "rollouts.png", scene, system.outlines(), [s[:, :2] for s in first.states],
-                      first.outcome, title=f"{config.system}: {per_checkpoint[0][0]['checkpoint']}")
+        (stage / "scenes").mkdir()
+        for case in cases:
+            save_scene(case.scene, stage / "scenes" / f"{case.name}.json")
+        if len(cases) == 1:
+            save_scene(cases[0].scene, stage / "scene.json")
+        first = per_checkpoint[0]
+        panels = [(c.scene, c.system.outlines(), [s[:, :2] for s in r.states], r.outcome, c.name)
+                  for c, r in list(zip(cases, first[1], strict=True))[:ROLLOUT_PANELS]]
+        plot_rollouts(stage / "rollouts.png", panels, title=f"{config.system}: {first[0]['checkpoint']}")
         if config.record:
-            _record(stage / "eval.rrd", system, scene, first, config.out_dir.name)
+            _record(stage / "eval.rrd", cases, first[1], recording_id(config))
+        write_json(stage / "metrics.json", report)  # last: its presence marks a finished run
     return config.out_dir
 
 
-def _record(path: Path, system: TaskSystem, scene, result, name: str) -> None:
+ROLLOUT_PANELS = 6  # scenes drawn in rollouts.png (all are in metrics.json and the recording)
+
+
+def recording_id(config: EvalConfig) -> str:
+    """Unique per artifact, stable per content: two evaluations open side by side in Rerun do not merge."""
+    import hashlib
+
+    resolved = json.dumps(to_jsonable(config) | {"out_dir": None, "overwrite": None,
+                                                 "policy": str(Path(config.policy).resolve())
+                                                 if config.policy != "expert" else "expert"}, sort_keys=True)
+    return f"eval-{config.out_dir.name}-{hashlib.sha256(resolved.encode()).hexdigest()[:12]}"
+
+
+def _record(path: Path, cases: list[EvalCase], results: list, recording: str) -> None:
     from safegil_data.recording import CollectionRecorder
 
-    recorder = CollectionRecorder(path, f"eval-{name}", system.control_names)
+    recorder = CollectionRecorder(path, recording, cases[0].system.control_names)
     try:
-        for i, (states, obs, actions, outcome) in enumerate(zip(result.states, result.observations, result.actions,
-                                                               result.outcome, strict=True)):
-            x = torch.from_numpy(states[:-1])
-            rays = system.ray_angles(x).numpy()
-            zeros = np.zeros_like(actions)
-            margin = system.margin(x[None], SceneBatch.from_scenes([scene]))[0].numpy()
-            recorder.add_episode(i, scene, system.dt, states[:-1], margin, zeros, actions, rays,
-                                 obs[:, : rays.shape[1]], np.zeros((len(actions), 2), np.float32), outcome,
-                                 outlines=system.outlines())
+        index = 0
+        for case, result in zip(cases, results, strict=True):
+            system, scene = case.system, case.scene
+            for states, obs, actions, outcome in zip(result.states, result.observations, result.actions,
+                                                     result.outcome, strict=True):
+                x = torch.from_numpy(states[:-1])
+                rays = system.ray_angles(x).numpy()
+                zeros = np.zeros_like(actions)
+                margin = system.margin(x[None], SceneBatch.from_scenes([scene]))[0].numpy()
+                recorder.add_episode(index, scene, system.dt, states[:-1], margin, zeros, actions, rays,
+                                     obs[:, : rays.shape[1]], np.zeros((len(actions), 2), np.float32), outcome,
+                                     outlines=system.outlines())
+                index += 1
     finally:
         recorder.close()
 
@@ -196,12 +283,16 @@ def _record(path: Path, system: TaskSystem, scene, result, name: str) -> None:
 def eval_command(
     policy: Annotated[str, typer.Option(help="Checkpoint (pretrained_model dir or `safegil train` output) or expert.")],
     system: Annotated[str, typer.Option(help="quadrotor, unicycle or racecar.")],
-    out: Annotated[Path, typer.Option("--out", help="Output directory (metrics.json, eval.rrd).")],
-    scene: Annotated[Path | None, typer.Option(help="Test scene JSON; default: the shipped test scene.")] = None,
-    track: Annotated[Path | None, typer.Option(help="racecar: F1TENTH centerline CSV; default: the shipped "
-                                                     "training track (the unseen one: assets/tracks/test).")] = None,
+    out: Annotated[Path, typer.Option("--out", help="Output directory (metrics.json, rollouts.png, eval.rrd).")],
+    scene: Annotated[list[Path] | None, typer.Option(help="Test scene JSON (repeatable); default: the shipped "
+                                                          "test scene.")] = None,
+    scenes: Annotated[int, typer.Option("--scenes", help="Also N unseen scenes from the training distribution "
+                                                          "(a suite; alone, only the suite).")] = 0,
+    scene_seed: Annotated[int, typer.Option(help="Seed of the --scenes suite (never a collection's stream).")] = 0,
+    track: Annotated[list[Path] | None, typer.Option(help="racecar: F1TENTH centerline CSV (repeatable); default: "
+                                                          "the shipped training track.")] = None,
     laps: Annotated[int | None, typer.Option(help="racecar: laps to complete (default 2).")] = None,
-    starts: Annotated[int, typer.Option(help="Equally spaced lateral starts (paper: 100).")] = 100,
+    starts: Annotated[int, typer.Option(help="Starts per scene or track (paper: 100).")] = 100,
     max_steps: Annotated[int | None, typer.Option(help="Episode limit in steps; default: the preset.")] = None,
     dynamics: Annotated[str, typer.Option(help="model (the data's dynamics) or mujoco (sensors and contacts "
                                                "from a MuJoCo scene).")] = "model",
@@ -213,14 +304,15 @@ def eval_command(
     record: Annotated[bool, typer.Option(help="Write eval.rrd.")] = True,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
 ) -> None:
-    """Closed-loop rollouts from N starts: success, collision and timeout rates, margins, distance travelled."""
-    path = run(EvalConfig(policy=policy, system=system, out_dir=out, scene=scene, track=track, laps=laps,
-                          starts=starts, max_steps=max_steps, dynamics=dynamics, safety_filter=safety_filter,
+    """Closed-loop rollouts from N starts per scene: success, collision and timeout rates, margins, distance."""
+    path = run(EvalConfig(policy=policy, system=system, out_dir=out, scenes=tuple(scene or ()), suite=scenes,
+                          scene_seed=scene_seed, tracks=tuple(track or ()), laps=laps, starts=starts,
+                          max_steps=max_steps, dynamics=dynamics, safety_filter=safety_filter,
                           filter_horizon=filter_horizon, filter_every=filter_every, seed=seed, record=record,
                           overwrite=overwrite))
     m = json.loads((path / "metrics.json").read_text())
     extra = f", filter overrides {m['safety_filter_override_rate']:.1%}" if "safety_filter_override_rate" in m else ""
-    typer.echo(f"{m['policy']} on {m['system']} ({m['n_checkpoints']} checkpoint(s), {m['n_episodes']} starts): "
-               f"success {m['success_rate']:.1%}, collision {m['collision_rate']:.1%}, timeout "
-               f"{m['timeout_rate']:.1%}, distance {m['mean_distance_m']:.1f} m{extra}")
+    typer.echo(f"{m['policy']} on {m['system']}, {m['evaluation']} ({m['n_checkpoints']} checkpoint(s), "
+               f"{m['n_episodes']} starts each): success {m['success_rate']:.1%}, collision {m['collision_rate']:.1%}, "
+               f"timeout {m['timeout_rate']:.1%}, distance {m['mean_distance_m']:.1f} m{extra}")
     typer.echo(f"wrote {path}/metrics.json")

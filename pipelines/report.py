@@ -13,7 +13,7 @@ import typer
 
 from pipelines._cli import one_line_errors
 from safegil_data.errors import SafegilError
-from safegil_data.outputs import staged_output, write_json
+from safegil_data.outputs import check_not_overlapping, staged_output, write_json
 
 METRICS = ("success_rate", "collision_rate", "timeout_rate", "mean_min_margin_m", "mean_distance_m")
 ORDER = {"expert": 0, "none": 1, "mpc-safegil": 2, "gaussian": 3, "uniform": 4, "dagger": 5}
@@ -27,63 +27,94 @@ class ReportConfig:
     out_dir: Path
     overwrite: bool = False
 
+    def __post_init__(self) -> None:
+        check_not_overlapping(self.out_dir, [self.runs])
+
 
 def collect_rows(runs: Path) -> list[dict]:
-    files = sorted(runs.rglob("metrics.json"))
+    # finished runs only: staging areas of running or killed evals are hidden directories
+    files = sorted(p for p in runs.rglob("metrics.json")
+                   if not any(part.startswith(".") for part in p.relative_to(runs).parent.parts))
     if not files:
         raise SafegilError(f"no metrics.json under {str(runs)!r}; run `safegil eval ... --out` into it first")
     rows = []
     for path in files:
-        report = json.loads(path.read_text())
-        config = report.get("config", {})
-        for ckpt in report["checkpoints"]:
-            rows.append({"system": _setting(report), "dynamics": config.get("dynamics", "model"),
-                         "safety_filter": bool(config.get("safety_filter", False)),
-                         "method": ckpt.get("method") or "?", "demonstrations": ckpt.get("demonstrations"),
-                         "seed": ckpt.get("train_seed"), "source": str(path.parent),
-                         **{k: ckpt[k] for k in METRICS}})
+        try:
+            report = json.loads(path.read_text())
+            config = report.get("config", {})
+            for ckpt in report["checkpoints"]:
+                rows.append({"system": report["system"], "evaluation": _evaluation(report),
+                             "primary_metric": report.get("primary_metric", "success_rate"),
+                             "dynamics": config.get("dynamics", "model"),
+                             "safety_filter": bool(config.get("safety_filter", False)),
+                             "method": ckpt.get("method") or "?", "demonstrations": ckpt.get("demonstrations"),
+                             "seed": ckpt.get("train_seed"), "source": str(path.parent),
+                             **{k: float(ckpt[k]) for k in METRICS}})
+        except (ValueError, KeyError, TypeError) as err:
+            raise SafegilError(f"{str(path)!r} is not a metrics.json written by `safegil eval` ({err!r})") from None
     return rows
 
 
-def _setting(report: dict) -> str:
-    """The system, with the track and laps for the racecar (its training and unseen tracks are separate rows)."""
+def _evaluation(report: dict) -> str:
+    """What a run was evaluated on (older metrics.json: the scene file, or the track and laps)."""
+    if "evaluation" in report:
+        return report["evaluation"]
     described = report.get("system_config", {})
-    if "track" not in described:
-        return report["system"]
-    return f"{report['system']} ({Path(described['track']).stem.removesuffix('_centerline')}, {described['laps']} lap" \
-        f"{'s' if described['laps'] > 1 else ''})"
+    if "track" in described:
+        laps = described["laps"]
+        return f"{Path(described['track']).stem.removesuffix('_centerline')}, {laps} lap{'s' if laps > 1 else ''}"
+    return Path(report.get("scene_path", "scene")).stem
+
+
+def _best(members: list[dict]) -> dict:
+    """The paper's "best policy" of a method (Table II): the highest primary metric, fewer collisions on ties."""
+    key = members[0]["primary_metric"]
+    best = max(members, key=lambda m: (m[key], -m["collision_rate"]))
+    return {"seed": best["seed"], "metric": key, **{k: best[k] for k in METRICS}}
 
 
 def aggregate(rows: list[dict]) -> list[dict]:
     groups: dict[tuple, list[dict]] = defaultdict(list)
     for r in rows:
-        groups[(r["system"], r["dynamics"], r["safety_filter"], r["method"], r["demonstrations"])].append(r)
+        groups[(r["system"], r["evaluation"], r["dynamics"], r["safety_filter"], r["method"],
+                r["demonstrations"])].append(r)
     out = []
-    for (system, dynamics, safety_filter, method, demos), members in groups.items():
-        row = {"system": system, "dynamics": dynamics, "safety_filter": safety_filter, "method": method,
-               "demonstrations": demos, "n_seeds": len(members)}
+    for (system, evaluation, dynamics, safety_filter, method, demos), members in groups.items():
+        row = {"system": system, "evaluation": evaluation, "dynamics": dynamics, "safety_filter": safety_filter,
+               "method": method, "demonstrations": demos, "n_seeds": len(members),
+               "primary_metric": members[0]["primary_metric"], "best": _best(members)}
         for k in METRICS:
             values = np.array([m[k] for m in members], float)
             row[k] = {"mean": float(values.mean()), "std": float(values.std(ddof=0))}
         out.append(row)
-    return sorted(out, key=lambda r: (r["system"], r["dynamics"], r["safety_filter"], r["demonstrations"] or 0,
-                                      ORDER.get(r["method"], 9)))
+    return sorted(out, key=lambda r: (r["system"], r["evaluation"], r["dynamics"], r["safety_filter"],
+                                      r["demonstrations"] or 0, ORDER.get(r["method"], 9)))
 
 
 def markdown(table: list[dict]) -> str:
-    lines = ["| system | dynamics | filter | method | demos | seeds | success | collision | timeout | "
-             "min margin (m) | distance (m) |", "|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    lines = ["| system | evaluated on | dynamics | filter | method | demos | seeds | success | collision | timeout | "
+             "min margin (m) | distance (m) | best seed |",
+             "|---|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---|"]
 
     def pm(row, key, pct=True):
         m, s = row[key]["mean"], row[key]["std"]
         return f"{100 * m:.1f} ± {100 * s:.1f} %" if pct else f"{m:.3f} ± {s:.3f}"
 
+    def best(row):
+        b = row["best"]
+        if row["n_seeds"] < 2:
+            return "-"
+        if b["metric"] == "mean_distance_m":
+            return f"seed {b['seed']}: {b['mean_distance_m']:.1f} m, {100 * b['collision_rate']:.0f} % coll."
+        return f"seed {b['seed']}: {100 * b['success_rate']:.0f} % succ., {100 * b['collision_rate']:.0f} % coll."
+
     for r in table:
-        lines.append(f"| {r['system']} | {r['dynamics']} | {'yes' if r['safety_filter'] else 'no'} | "
+        flt = "yes" if r["safety_filter"] else "no"
+        lines.append(f"| {r['system']} | {r['evaluation']} | {r['dynamics']} | {flt} | "
                      f"{LABEL.get(r['method'], r['method'])} | {r['demonstrations'] or '-'} | {r['n_seeds']} | "
                      f"{pm(r, 'success_rate')} | {pm(r, 'collision_rate')} | {pm(r, 'timeout_rate')} | "
                      f"{pm(r, 'mean_min_margin_m', pct=False)} | {r['mean_distance_m']['mean']:.1f} ± "
-                     f"{r['mean_distance_m']['std']:.1f} |")
+                     f"{r['mean_distance_m']['std']:.1f} | {best(r)} |")
     return "\n".join(lines)
 
 
@@ -91,16 +122,15 @@ def plot(path: Path, table: list[dict]) -> None:
     from safegil_data.figures import _pyplot
 
     plt = _pyplot()
-    settings = sorted({(r["system"], r["dynamics"], r["safety_filter"]) for r in table})
+    settings = sorted({(r["system"], r["evaluation"], r["dynamics"], r["safety_filter"]) for r in table})
     fig, axes = plt.subplots(len(settings), 2, figsize=(11, 4 * len(settings)), squeeze=False,
                              constrained_layout=True)
-    for (system, dynamics, flt), ax_row in zip(settings, axes, strict=True):
-        rows = [r for r in table if (r["system"], r["dynamics"], r["safety_filter"]) == (system, dynamics, flt)]
+    for (system, evaluation, dynamics, flt), ax_row in zip(settings, axes, strict=True):
+        rows = [r for r in table if (r["system"], r["evaluation"], r["dynamics"], r["safety_filter"])
+                == (system, evaluation, dynamics, flt)]
         counts = sorted({r["demonstrations"] for r in rows if r["demonstrations"] is not None})
         methods = sorted({r["method"] for r in rows if r["demonstrations"] is not None}, key=lambda m: ORDER.get(m, 9))
-        # racing is scored by distance travelled (the paper's Fig. 6-7); the others by success
-        keys = ("collision_rate", "mean_distance_m") if system.startswith("racecar") else \
-            ("collision_rate", "success_rate")
+        keys = ("collision_rate", rows[0]["primary_metric"])  # racing: distance (Fig. 6-7); others: success
         for ax, key in zip(ax_row, keys, strict=True):
             title = {"collision_rate": "collision rate", "success_rate": "success rate",
                      "mean_distance_m": "distance travelled (m)"}[key]
@@ -119,7 +149,7 @@ def plot(path: Path, table: list[dict]) -> None:
             for r in rows:
                 if r["demonstrations"] is None:
                     ax.axhline(r[key]["mean"], color="r", ls="--", lw=1, label=LABEL.get(r["method"], r["method"]))
-            ax.set(title=f"{system} ({dynamics}{', filter' if flt else ''}): {title}", ylabel=title)
+            ax.set(title=f"{system}, {evaluation} ({dynamics}{', filter' if flt else ''}): {title}", ylabel=title)
             if key != "mean_distance_m":
                 ax.set_ylim(-0.05, 1.05)
             if ax.get_legend_handles_labels()[0]:
@@ -131,10 +161,12 @@ def plot(path: Path, table: list[dict]) -> None:
 def run(config: ReportConfig) -> Path:
     rows = collect_rows(config.runs)
     table = aggregate(rows)
-    with staged_output(config.out_dir, overwrite=config.overwrite) as stage:
+    with staged_output(config.out_dir, overwrite=config.overwrite, inputs=[config.runs]) as stage:
         write_json(stage / "report.json", {"groups": table, "rows": rows})
-        (stage / "report.md").write_text("# safegil report\n\nMean ± std over training seeds.\n\n"
-                                         + markdown(table) + "\n")
+        (stage / "report.md").write_text(
+            "# safegil report\n\nMean ± std over training seeds. Best seed: the seed with the highest success rate "
+            "(racing: distance) on that evaluation, fewer collisions on ties; it is selected on the evaluation it "
+            "reports, as the paper's Table II reports each method's best policy.\n\n" + markdown(table) + "\n")
         plot(stage / "report.png", table)
     return config.out_dir
 

@@ -58,23 +58,30 @@ def plot_disturbance_fields(path: Path, scene: Scene, bounds, positions: np.ndar
 OUTCOME_COLORS = {"success": "tab:green", "collision": "tab:red", "timeout": "tab:orange"}
 
 
-def plot_rollouts(path: Path, scene: Scene, outlines: list[np.ndarray], paths: list[np.ndarray],
-                  outcomes: list[str], *, title: str) -> Path:
-    """Evaluation rollouts over the scene (cylinders, or a track's edges), colored by outcome; crosses mark
-    where collisions happened. paths: per rollout (T, 2) positions in meters."""
+def plot_rollouts(path: Path, panels: list[tuple], *, title: str) -> Path:
+    """Evaluation rollouts over each scene (cylinders, or a track's edges), colored by outcome; crosses mark
+    where collisions happened. panels: (scene, outlines, paths, outcomes, name) per scene, paths per rollout
+    (T, 2) positions in meters."""
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(8, 6), constrained_layout=True)
-    for o in scene.obstacles:
-        ax.add_patch(plt.Circle((o.x, o.y), o.radius, color=_rgb(OBSTACLE_RGB), alpha=0.8))
-    for outline in outlines:
-        ax.plot(outline[:, 0], outline[:, 1], color="0.3", lw=1.0)
-    for xy, outcome in zip(paths, outcomes, strict=True):
-        ax.plot(xy[:, 0], xy[:, 1], color=OUTCOME_COLORS.get(outcome, "k"), lw=0.8, alpha=0.6)
-        if outcome == "collision":
-            ax.plot(*xy[-1], "x", color="tab:red", ms=6)
-    counts = ", ".join(f"{k} {outcomes.count(k)}" for k in OUTCOME_COLORS if outcomes.count(k))
-    ax.set(title=f"{title}\n{counts}", xlabel="x (m)", ylabel="y (m)")
-    ax.set_aspect("equal")
+    columns = min(len(panels), 3)
+    rows = -(-len(panels) // columns)
+    fig, axes = plt.subplots(rows, columns, figsize=(8 if columns == 1 else 5.5 * columns, 6 if rows == 1 else
+                                                     4.5 * rows), constrained_layout=True, squeeze=False)
+    for ax in axes.flat[len(panels):]:
+        ax.axis("off")
+    for ax, (scene, outlines, paths, outcomes, name) in zip(axes.flat, panels, strict=False):
+        for o in scene.obstacles:
+            ax.add_patch(plt.Circle((o.x, o.y), o.radius, color=_rgb(OBSTACLE_RGB), alpha=0.8))
+        for outline in outlines:
+            ax.plot(outline[:, 0], outline[:, 1], color="0.3", lw=1.0)
+        for xy, outcome in zip(paths, outcomes, strict=True):
+            ax.plot(xy[:, 0], xy[:, 1], color=OUTCOME_COLORS.get(outcome, "k"), lw=0.8, alpha=0.6)
+            if outcome == "collision":
+                ax.plot(*xy[-1], "x", color="tab:red", ms=6)
+        counts = ", ".join(f"{k} {outcomes.count(k)}" for k in OUTCOME_COLORS if outcomes.count(k))
+        ax.set(title=f"{name}: {counts}", xlabel="x (m)", ylabel="y (m)")
+        ax.set_aspect("equal")
+    fig.suptitle(title)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

@@ -126,6 +126,10 @@ class PlanarQuadrotor(TaskSystem):
         starts[:, 2] = self.start_speed_m_s
         return starts
 
+    def suite_starts(self, scene: Scene, count: int, rng: np.random.Generator) -> np.ndarray:
+        """Training-distribution starts: in a random scene an equally spaced start can lie inside a cylinder."""
+        return np.stack([self.sample_start(rng, scene) for _ in range(count)])
+
     def goal_of(self, scene: Scene) -> np.ndarray:
         return np.asarray(scene.goal if scene.goal is not None else (MARK_X_M, 2.5), np.float32)[:2]
 

@@ -81,6 +81,8 @@ class Racecar(TaskSystem):
         task="race along the track without leaving it, from the LiDAR",
     )
     safety_fallback = "safest"  # the filter falls back on the MPC that maximizes the margin (Sec. IV-C)
+    primary_metric = "mean_distance_m"  # racing is scored by distance travelled (paper Table II)
+    scene_suites = False  # the track is the scene: unseen tracks come as --track files
     safety_filter_horizon = 50  # steps, 0.5 s (Sec. IV-C)
     # Training starts: on the expert's line, as a demonstrator would start (a little spread so no two are the
     # same); states away from it are what the disturbances are for.

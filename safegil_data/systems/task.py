@@ -65,6 +65,8 @@ class TaskSystem(System):
     collision_buffer_m: float  # the expert keeps this clearance when it can
     safety_fallback = "expert"  # what the predictive safety filter switches to: the expert, or "safest" MPC
     safety_filter_horizon = 15  # steps the predictive safety filter looks ahead
+    primary_metric = "success_rate"  # what "best" means in reports (the paper's headline number for the task)
+    scene_suites = True  # unseen scenes can be drawn from sample_scene (a track-bound system varies its track)
 
     def make_expert(self, config, device: torch.device | str = "cpu"):
         """The privileged expert for ``config`` (default: sampling-based MPC on ``expert_cost``)."""
@@ -118,6 +120,10 @@ class TaskSystem(System):
     @abstractmethod
     def evaluation_starts(self, scene: Scene, count: int) -> np.ndarray:
         """(count, nx) the paper's protocol: equally spaced lateral starts (scene key ``start_y_range``)."""
+
+    def suite_starts(self, scene: Scene, count: int, rng: np.random.Generator) -> np.ndarray:
+        """(count, nx) starts in an unseen suite scene (default: the protocol's equally spaced starts)."""
+        return self.evaluation_starts(scene, count)
 
     @abstractmethod
     def ray_angles(self, x: torch.Tensor) -> torch.Tensor:

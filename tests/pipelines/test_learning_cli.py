@@ -69,13 +69,13 @@ def test_eval_and_report(trained):
         assert result.exit_code == 0, result.output
     metrics = json.loads((trained / "runs" / "bc" / "metrics.json").read_text())
     assert metrics["n_episodes"] == 4 and metrics["n_checkpoints"] == 2
-    assert abs(metrics["success_rate"] + metrics["collision_rate"] + metrics["timeout_rate"] - 1) < 1e-9
+    assert json.loads((trained / "runs" / "expert" / "metrics.json").read_text())["collision_rate"] == 0.0
     assert {c["method"] for c in metrics["checkpoints"]} == {"none"} and len(metrics["per_start"]) == 4
     assert (trained / "runs" / "bc" / "eval.rrd").stat().st_size > 10_000
     result = invoke("report", "--runs", trained / "runs", "--out", trained / "report")
     assert result.exit_code == 0, result.output
     table = (trained / "report" / "report.md").read_text()
-    assert "| quadrotor | model | no | BC | 4 | 2 |" in table and "expert" in table
+    assert "| quadrotor | quadrotor_test | model | no | BC | 4 | 2 |" in table and "expert" in table
     assert (trained / "report" / "report.png").stat().st_size > 20_000
 
 
@@ -91,12 +91,13 @@ def test_eval_with_mujoco_scene_and_safety_filter(trained):
 def test_bad_eval_inputs(trained, tmp_path):
     bad_scene = tmp_path / "bad.json"
     bad_scene.write_text("not json")
+    (tmp_path / "plain").mkdir()
     cases = [
         (["--policy", tmp_path / "missing", "--system", "quadrotor"], "does not exist"),
         (["--policy", trained / "train", "--system", "unicycle"], "trained on system 'quadrotor', not 'unicycle'"),
         (["--policy", "expert", "--system", "quadrotor", "--scene", bad_scene], "is not valid JSON"),
         (["--policy", "expert", "--system", "quadrotor", "--dynamics", "isaac"], "dynamics='isaac'"),
-        (["--policy", tmp_path, "--system", "quadrotor"], "no checkpoint in"),
+        (["--policy", tmp_path / "plain", "--system", "quadrotor"], "no checkpoint in"),
     ]
     for extra, fragment in cases:
         result = invoke("eval", *extra, "--starts", "2", "--out", tmp_path / "o")
@@ -107,5 +108,6 @@ def test_bad_eval_inputs(trained, tmp_path):
 
 
 def test_train_rejects_a_directory_that_is_no_dataset(tmp_path):
-    result = invoke("train", "--dataset", tmp_path, "--out", tmp_path / "t")
+    (tmp_path / "plain").mkdir()
+    result = invoke("train", "--dataset", tmp_path / "plain", "--out", tmp_path / "t")
     assert result.exit_code == 2 and "is not a LeRobot dataset" in result.output

@@ -64,7 +64,7 @@ def test_train_eval_in_mujoco_and_report(dagger):
     result = invoke("report", "--runs", dagger / "runs", "--out", dagger / "report")
     assert result.exit_code == 0, result.output
     table = (dagger / "report" / "report.md").read_text()
-    assert "racecar (train, 2 laps)" in table and "DAgger" in table and "distance (m)" in table
+    assert "| racecar | train, 2 laps | mujoco | yes | DAgger |" in table and "distance (m)" in table
 
 
 def test_bad_racing_inputs_are_one_line_errors(tmp_path):
