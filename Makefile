@@ -64,65 +64,85 @@ demo: setup
 	@echo "  report/    report.md, report.png"
 	@echo "recordings: $(BIN)/safegil view $(DEMO)/data/guided $(DEMO)/data/vanilla $(DEMO)/runs"
 
-# The paper-scale quadrotor study (Sec. IV-D): 80 demonstrations, four methods, 5 training seeds, both evaluations.
+# The paper-scale quadrotor study (Sec. IV-D): 80 demonstrations, four methods, 10 training seeds (the paper's),
+# evaluated on the shipped test scene (100 starts; 4D model and 6-DoF MuJoCo) and on a suite of unseen scenes
+# from the training distribution (SUITE_SCENES x SUITE_STARTS, 4D model).
+# Torch runs on one thread per process: the MLP is small and, on 2 cores, two busy processes thrash.
 REPRO := $(OUT)/reproduce_quadrotor
-REPRO_SEEDS ?= 0,1,2,3,4
+REPRO_SEEDS ?= 0,1,2,3,4,5,6,7,8,9
 REPRO_STEPS ?= 2000
+SUITE_SCENES ?= 20
+SUITE_STARTS ?= 20
+SCENE_SEED ?= 0
 METHODS := none mpc-safegil gaussian uniform
 
+reproduce-quadrotor: export OMP_NUM_THREADS := 1
 reproduce-quadrotor: setup
-	for m in $(METHODS); do \
-	  $(BIN)/safegil collect --system quadrotor --method $$m --episodes 80 --seed $(SEED) --out $(REPRO)/data/$$m --overwrite --no-record && \
-	  $(BIN)/safegil train --dataset $(REPRO)/data/$$m --out $(REPRO)/train/$$m --seeds $(REPRO_SEEDS) --steps $(REPRO_STEPS) --overwrite && \
+	@start=$$(date +%s); \
+	for m in $(METHODS) expert; do \
+	  if [ $$m = expert ]; then p=expert; else \
+	    $(BIN)/safegil collect --system quadrotor --method $$m --episodes 80 --seed $(SEED) --out $(REPRO)/data/$$m \
+	      --overwrite --no-record && \
+	    $(BIN)/safegil train --dataset $(REPRO)/data/$$m --out $(REPRO)/train/$$m --seeds $(REPRO_SEEDS) \
+	      --steps $(REPRO_STEPS) --overwrite || exit 1; \
+	    p=$(REPRO)/train/$$m; fi; \
 	  for d in model mujoco; do \
-	    $(BIN)/safegil eval --policy $(REPRO)/train/$$m --system quadrotor --starts 100 --dynamics $$d --out $(REPRO)/runs/$$d/$$m --overwrite || exit 1; \
-	  done || exit 1; \
-	done
-	for d in model mujoco; do $(BIN)/safegil eval --policy expert --system quadrotor --starts 100 --dynamics $$d --out $(REPRO)/runs/$$d/expert --overwrite; done
-	$(BIN)/safegil report --runs $(REPRO)/runs --out $(REPRO)/report --overwrite
+	    $(BIN)/safegil eval --policy $$p --system quadrotor --starts 100 --dynamics $$d --out $(REPRO)/runs/$$d/$$m \
+	      --overwrite --no-record || exit 1; \
+	  done; \
+	  $(BIN)/safegil eval --policy $$p --system quadrotor --scenes $(SUITE_SCENES) --scene-seed $(SCENE_SEED) \
+	    --starts $(SUITE_STARTS) --out $(REPRO)/runs/suite/$$m --overwrite --no-record || exit 1; \
+	done; \
+	$(BIN)/safegil report --runs $(REPRO)/runs --out $(REPRO)/report --overwrite && \
+	echo "reproduce-quadrotor: $$(( $$(date +%s) - start )) s wall"
 
-# The F1TENTH racing study (Sec. IV-C): five methods on the shipped training track, two laps from 100 random
-# starts; the unseen track, one lap, without and with the predictive safety filter (H = 50 steps, predicted at
-# 10 Hz) for BC and MPC-SafeGIL. DAgger gets the same number of episodes in all, spread over its rounds.
-# Torch runs on one thread per process: on 2 cores, two processes with two threads each thrash.
+# The F1TENTH racing study (Sec. IV-C): five methods, 10 training seeds, on the shipped training track (two laps
+# from 100 random starts), the unseen test track (one lap), with and without the predictive safety filter (H = 50
+# steps, predicted at 10 Hz) for BC and MPC-SafeGIL, and a suite of unseen tracks: the test track and two more
+# made for it (triangle, clover), one lap each. DAgger gets the same number of episodes in all, over its rounds.
 RACE := $(OUT)/reproduce_racing
-RACE_SEEDS ?= 0,1,2
+RACE_SEEDS ?= 0,1,2,3,4,5,6,7,8,9
 RACE_STEPS ?= 1000
 RACE_EPISODES ?= 12
 RACE_ROUNDS ?= 3
 RACE_HIDDEN ?= 256,256
 RACE_STARTS ?= 100
 RACE_METHODS := none mpc-safegil gaussian uniform dagger
-TEST_TRACK := safegil_data/assets/tracks/test_centerline.csv
+TRACKS := safegil_data/assets/tracks
+TEST_TRACK := $(TRACKS)/test_centerline.csv
+SUITE_TRACKS := --track $(TEST_TRACK) --track $(TRACKS)/triangle_centerline.csv --track $(TRACKS)/clover_centerline.csv
 # Optionally one more unseen track, e.g. the real F1TENTH Spielberg centerline:
 #   make reproduce-racing RACE_REAL_TRACK=../shared/data/f1tenth_racetracks/Spielberg/Spielberg_centerline.csv
 RACE_REAL_TRACK ?=
 
 reproduce-racing: export OMP_NUM_THREADS := 1
 reproduce-racing: setup
-	for m in $(RACE_METHODS); do \
-	  if [ $$m = dagger ]; then n=$$(( $(RACE_EPISODES) / $(RACE_ROUNDS) )); else n=$(RACE_EPISODES); fi; \
-	  $(BIN)/safegil collect --system racecar --method $$m --episodes $$n --rounds $(RACE_ROUNDS) \
-	    --dagger-steps $(RACE_STEPS) --dagger-hidden $(RACE_HIDDEN) --seed $(SEED) --out $(RACE)/data/$$m --overwrite && \
-	  $(BIN)/safegil train --dataset $(RACE)/data/$$m --out $(RACE)/train/$$m --seeds $(RACE_SEEDS) \
-	    --steps $(RACE_STEPS) --hidden $(RACE_HIDDEN) --overwrite && \
-	  $(BIN)/safegil eval --policy $(RACE)/train/$$m --system racecar --starts $(RACE_STARTS) \
+	@start=$$(date +%s); \
+	for m in $(RACE_METHODS) expert; do \
+	  if [ $$m = expert ]; then p=expert; else \
+	    if [ $$m = dagger ]; then n=$$(( $(RACE_EPISODES) / $(RACE_ROUNDS) )); else n=$(RACE_EPISODES); fi; \
+	    $(BIN)/safegil collect --system racecar --method $$m --episodes $$n --rounds $(RACE_ROUNDS) \
+	      --dagger-steps $(RACE_STEPS) --dagger-hidden $(RACE_HIDDEN) --seed $(SEED) --out $(RACE)/data/$$m --overwrite && \
+	    $(BIN)/safegil train --dataset $(RACE)/data/$$m --out $(RACE)/train/$$m --seeds $(RACE_SEEDS) \
+	      --steps $(RACE_STEPS) --hidden $(RACE_HIDDEN) --overwrite || exit 1; \
+	    p=$(RACE)/train/$$m; fi; \
+	  $(BIN)/safegil eval --policy $$p --system racecar --starts $(RACE_STARTS) \
 	    --out $(RACE)/runs/train_track/$$m --overwrite --no-record && \
-	  $(BIN)/safegil eval --policy $(RACE)/train/$$m --system racecar --track $(TEST_TRACK) --laps 1 \
-	    --starts $(RACE_STARTS) --out $(RACE)/runs/test_track/$$m --overwrite --no-record || exit 1; \
-	done
+	  $(BIN)/safegil eval --policy $$p --system racecar --track $(TEST_TRACK) --laps 1 \
+	    --starts $(RACE_STARTS) --out $(RACE)/runs/test_track/$$m --overwrite --no-record && \
+	  $(BIN)/safegil eval --policy $$p --system racecar $(SUITE_TRACKS) --laps 1 \
+	    --starts $(RACE_STARTS) --out $(RACE)/runs/suite/$$m --overwrite --no-record || exit 1; \
+	  if [ -n "$(RACE_REAL_TRACK)" ]; then \
+	    $(BIN)/safegil eval --policy $$p --system racecar --track $(RACE_REAL_TRACK) --laps 1 \
+	      --starts 50 --out $(RACE)/runs/real_track/$$m --overwrite --no-record || exit 1; fi; \
+	done; \
 	for m in none mpc-safegil; do \
 	  $(BIN)/safegil eval --policy $(RACE)/train/$$m --system racecar --track $(TEST_TRACK) --laps 1 \
 	    --starts $(RACE_STARTS) --safety-filter --filter-every 10 --out $(RACE)/runs/test_track_filter/$$m \
 	    --overwrite --no-record || exit 1; \
-	done
-	if [ -n "$(RACE_REAL_TRACK)" ]; then for m in $(RACE_METHODS); do \
-	  $(BIN)/safegil eval --policy $(RACE)/train/$$m --system racecar --track $(RACE_REAL_TRACK) --laps 1 \
-	    --starts 50 --out $(RACE)/runs/real_track/$$m --overwrite --no-record || exit 1; done; fi
-	$(BIN)/safegil eval --policy expert --system racecar --starts $(RACE_STARTS) --out $(RACE)/runs/train_track/expert --overwrite
-	$(BIN)/safegil eval --policy expert --system racecar --track $(TEST_TRACK) --laps 1 --starts $(RACE_STARTS) \
-	  --out $(RACE)/runs/test_track/expert --overwrite
-	$(BIN)/safegil report --runs $(RACE)/runs --out $(RACE)/report --overwrite
+	done; \
+	$(BIN)/safegil report --runs $(RACE)/runs --out $(RACE)/report --overwrite && \
+	echo "reproduce-racing: $$(( $$(date +%s) - start )) s wall"
 
 verify: setup
 	$(BIN)/safegil verify dubins --out $(OUT)/verify --device $(DEVICE) --overwrite
