@@ -41,6 +41,8 @@ class BenchConfig:
     def __post_init__(self) -> None:
         if not self.batches or min(self.batches) < 1:
             raise SafegilError(f"batches={self.batches} must be one or more sizes >= 1")
+        if not self.min_time_s > 0:
+            raise SafegilError(f"min_time={self.min_time_s} must be > 0 seconds")
         if not self.variants or set(self.variants) - {"eager", "compiled"}:
             raise SafegilError(f"variants={self.variants} must be eager and/or compiled")
         bad = [d for d in self.devices if d not in ("cpu", "cuda")]
@@ -198,6 +200,9 @@ def mppi_command(
     typer.echo(f"wrote {path}/bench_mppi.json")
 
 
+BENCH_COLLECT_SYSTEMS = ("quadrotor", "unicycle")
+
+
 @dataclass(frozen=True)
 class CollectBenchConfig:
     out_dir: Path
@@ -207,6 +212,13 @@ class CollectBenchConfig:
     seed: int = 0
     compile: bool = False
     overwrite: bool = False
+
+    def __post_init__(self) -> None:
+        if self.system not in BENCH_COLLECT_SYSTEMS:
+            raise SafegilError(f"system={self.system!r}: bench collect times {' or '.join(BENCH_COLLECT_SYSTEMS)} "
+                               "at the paper's configuration")
+        if not 1 <= self.episodes <= 10_000:
+            raise SafegilError(f"episodes={self.episodes} must be in [1, 10,000]")
 
 
 def run_collect(config: CollectBenchConfig) -> Path:
@@ -239,6 +251,11 @@ class WriteBenchConfig:
     frames_per_episode: int = 200
     seed: int = 0
     overwrite: bool = False
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.episodes <= 100_000 or not 1 <= self.frames_per_episode <= 100_000:
+            raise SafegilError(f"episodes={self.episodes} and frames={self.frames_per_episode} must each be in "
+                               "[1, 100,000]")
 
 
 def run_write(config: WriteBenchConfig) -> Path:

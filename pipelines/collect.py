@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
+import shlex
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,8 +19,7 @@ from safegil_data.card import write_card
 from safegil_data.collection import CollectionConfig, Episode, collect, method_names
 from safegil_data.dagger import DaggerConfig, run_dagger
 from safegil_data.dataset import DatasetWriter
-from safegil_data.errors import SafegilError
-from safegil_data.mppi import MPPIConfig
+from safegil_data.errors import SafegilError, check_repo_id
 from safegil_data.outputs import check_not_overlapping, locked_area, staged_output, write_json
 from safegil_data.progress import collection_progress
 from safegil_data.systems.task import TaskSystem
@@ -39,6 +40,8 @@ class CollectConfig:
 
     def __post_init__(self) -> None:
         check_not_overlapping(self.out_dir, [self.collection.scene, self.collection.track])
+        if self.repo_id is not None:
+            check_repo_id(self.repo_id)
 
     @property
     def resolved_repo_id(self) -> str:
@@ -60,7 +63,7 @@ def run(config: CollectConfig) -> Path:
             if config.record:
                 from safegil_data.recording import CollectionRecorder
 
-                recorder = CollectionRecorder(root / SAFEGIL_DIR / RECORDING, config.resolved_repo_id,
+                recorder = CollectionRecorder(root / SAFEGIL_DIR / RECORDING, recording_id(config, resolved),
                                               system.control_names)
 
             def on_episode(episode: Episode) -> None:
@@ -92,6 +95,14 @@ def run(config: CollectConfig) -> Path:
         write_json(root / SAFEGIL_DIR / "summary.json", summary)
         write_card(root, config.resolved_repo_id, system, resolved, summary)
     return config.out_dir
+
+
+def recording_id(config: CollectConfig, resolved) -> str:
+    """Unique per dataset, stable per content: the repo id (shared by every seed) plus a hash of what was collected,
+    so two recordings opened side by side in Rerun do not merge."""
+    content = json.dumps({**resolved.to_dict(), "repo_id": config.resolved_repo_id,
+                          "dagger": dataclasses.asdict(config.dagger)}, sort_keys=True, default=str)
+    return f"{config.resolved_repo_id}-{hashlib.sha256(content.encode()).hexdigest()[:12]}"
 
 
 def _collect_dagger(config: CollectConfig, system: TaskSystem, task: str, counts) -> tuple[list[Episode], list]:
@@ -181,11 +192,11 @@ def collect_command(
     except ValueError:
         raise SafegilError(f"--dagger-hidden={dagger_hidden!r} must be comma-separated integers") from None
     dagger = DaggerConfig(rounds=rounds, beta=beta, train_steps=dagger_steps, hidden_dims=hidden)
-    if any(v is not None for v in (samples, horizon, top_k, temperature)):
-        base = collection.resolved().adversary  # the preset, overridden field by field
-        collection = dataclasses.replace(collection, adversary=MPPIConfig(
-            num_samples=samples or base.num_samples, horizon=horizon or base.horizon, top_k=top_k or base.top_k,
-            temperature=temperature or base.temperature))
+    overrides = {k: v for k, v in (("num_samples", samples), ("horizon", horizon), ("top_k", top_k),
+                                   ("temperature", temperature)) if v is not None}
+    if overrides:  # the preset, overridden field by field (0 is a value, and an error, not "the preset")
+        collection = dataclasses.replace(collection, adversary=dataclasses.replace(collection.resolved().adversary,
+                                                                                     **overrides))
     path = run(CollectConfig(out_dir=out, collection=collection, repo_id=repo_id, record=record,
                              overwrite=overwrite, dagger=dagger))
     summary = json.loads((path / SAFEGIL_DIR / "summary.json").read_text())
@@ -193,5 +204,5 @@ def collect_command(
     typer.echo(f"{summary['episodes']} episodes, {summary['frames']:,} frames in {summary['seconds']:.1f} s "
                f"({summary['frames_per_s']:,.0f} frames/s): {t['success']} success, {t['collision']} collision, "
                f"{t['timeout']} timeout")
-    typer.echo(f"wrote {path} (LeRobot v3.0); recording: safegil view {path}")
+    typer.echo(f"wrote {path} (LeRobot v3.0); recording: {shlex.join(['safegil', 'view', str(path)])}")
 

@@ -14,7 +14,7 @@ import torch
 import typer
 
 from pipelines._cli import one_line_errors
-from safegil_data.errors import SafegilError
+from safegil_data.errors import SafegilError, check_device
 from safegil_data.evaluation import (
     ExpertController,
     PolicyController,
@@ -27,7 +27,7 @@ from safegil_data.outputs import check_not_overlapping, staged_output, to_jsonab
 from safegil_data.progress import progress_bar
 from safegil_data.provenance import checkpoint_provenance
 from safegil_data.registry import make_track_aware_system
-from safegil_data.scenes import SceneBatch, load_scene, save_scene
+from safegil_data.scenes import SceneBatch, load_scene, save_scene, validate_task_scene
 from safegil_data.suites import suite_cases
 from safegil_data.systems.task import TaskSystem
 
@@ -72,14 +72,17 @@ class EvalConfig:
             raise SafegilError(f"--filter-every={self.filter_every} must be >= 1 (steps between predictions)")
         if self.policy != "expert" and not Path(self.policy).exists():
             raise SafegilError(f"policy checkpoint {self.policy!r} does not exist (or pass --policy expert)")
-        for path in (*self.scenes, *self.tracks):
+        for path in self.tracks:
             if not path.is_file():
-                raise SafegilError(f"{str(path)!r} is not a file")
+                raise SafegilError(f"track file {str(path)!r} does not exist")
+        check_device(self.device)
         check_not_overlapping(self.out_dir, self.inputs)
         system = self.make_system()  # an unknown system, or --track / --laps for one without a track, fails here
         if not system.scene_suites and (self.scenes or self.suite):
             raise SafegilError(f"system {self.system!r} drives on a track: pass --track FILE (F1TENTH centerline "
                                "CSV, may be repeated), not --scene or --scenes")
+        for path in self.scenes:  # malformed files fail here, before any work
+            validate_task_scene(system, load_scene(path))
 
     @property
     def inputs(self) -> list[Path | None]:
@@ -119,7 +122,7 @@ def evaluation_cases(config: EvalConfig) -> list[EvalCase]:
     files = config.scenes or (() if config.suite else (default_test_scene(config.system),))
     cases = []
     for path in files:
-        scene = load_scene(path)
+        scene = validate_task_scene(base, load_scene(path))
         cases.append(EvalCase(scene.name, base, scene, str(path), base.evaluation_starts(scene, config.starts)))
     for scene, starts in suite_cases(base, config.suite, config.scene_seed, config.starts):
         cases.append(EvalCase(scene.name, base, scene, f"suite (scene seed {config.scene_seed})", starts))
@@ -301,6 +304,7 @@ def eval_command(
                                                             "(15; racecar 50).")] = None,
     filter_every: Annotated[int, typer.Option(help="Steps between the filter's predictions.")] = 1,
     seed: Annotated[int, typer.Option(help="Seed of the expert's samples (expert and safety filter).")] = 0,
+    device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
     record: Annotated[bool, typer.Option(help="Write eval.rrd.")] = True,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
 ) -> None:
@@ -308,8 +312,8 @@ def eval_command(
     path = run(EvalConfig(policy=policy, system=system, out_dir=out, scenes=tuple(scene or ()), suite=scenes,
                           scene_seed=scene_seed, tracks=tuple(track or ()), laps=laps, starts=starts,
                           max_steps=max_steps, dynamics=dynamics, safety_filter=safety_filter,
-                          filter_horizon=filter_horizon, filter_every=filter_every, seed=seed, record=record,
-                          overwrite=overwrite))
+                          filter_horizon=filter_horizon, filter_every=filter_every, seed=seed, device=device,
+                          record=record, overwrite=overwrite))
     m = json.loads((path / "metrics.json").read_text())
     extra = f", filter overrides {m['safety_filter_override_rate']:.1%}" if "safety_filter_override_rate" in m else ""
     typer.echo(f"{m['policy']} on {m['system']}, {m['evaluation']} ({m['n_checkpoints']} checkpoint(s), "

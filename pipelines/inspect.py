@@ -11,6 +11,7 @@ import numpy as np
 import typer
 
 from pipelines._cli import one_line_errors
+from safegil_data.dataset_files import check_dataset, safegil_config
 from safegil_data.errors import SafegilError
 from safegil_data.outputs import check_not_overlapping, staged_output, write_json
 
@@ -25,6 +26,18 @@ class InspectConfig:
 
     def __post_init__(self) -> None:
         check_not_overlapping(self.out_dir, self.datasets)
+        systems = []
+        for root in self.datasets:
+            check_dataset(root)
+            config = safegil_config(root)
+            if "config" not in config:
+                raise SafegilError(f"{str(root)!r} has no safegil/config.json (its scenes, method and system): inspect "
+                                   "reads datasets made by `safegil collect`; lerobot's editing tools drop that "
+                                   "folder (docs/collection.md says how to subset or merge and keep it)")
+            systems.append(config["config"].get("system"))
+        if len(set(systems)) > 1:
+            raise SafegilError(f"cannot compare datasets of different systems: {str(self.datasets[0])!r} is "
+                               f"{systems[0]!r}, {str(self.datasets[1])!r} is {systems[1]!r}")
 
 
 def _load(root: Path) -> dict:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 import time
 from dataclasses import dataclass, field
@@ -12,7 +11,9 @@ from typing import Annotated
 import typer
 
 from pipelines._cli import one_line_errors
-from safegil_data.errors import SafegilError
+from safegil_data.dataset_files import check_dataset, safegil_config
+from safegil_data.errors import SafegilError, check_device
+from safegil_data.mlp import ACTIVATIONS
 from safegil_data.outputs import check_not_overlapping, staged_output, to_jsonable, write_json
 from safegil_data.provenance import PROVENANCE, data_provenance
 
@@ -40,24 +41,32 @@ class TrainConfig:
         # resolved: the checkpoint records where its data is, whatever the caller's working directory
         object.__setattr__(self, "dataset", Path(self.dataset).resolve())
         object.__setattr__(self, "out_dir", Path(self.out_dir))
-        if not (self.dataset / "meta" / "info.json").is_file():
-            raise SafegilError(f"dataset {str(self.dataset)!r} is not a LeRobot dataset (no meta/info.json)")
+        check_not_overlapping(self.out_dir, [self.dataset])
+        check_dataset(self.dataset)
+        safegil_config(self.dataset)  # valid JSON where present
         if not self.seeds:
             raise SafegilError("give at least one seed")
         if self.steps < 1 or self.batch_size < 1:
             raise SafegilError(f"steps={self.steps} and batch_size={self.batch_size} must be >= 1")
         if not self.lr > 0:
             raise SafegilError(f"lr={self.lr} must be > 0")
-        check_not_overlapping(self.out_dir, [self.dataset])
+        if not self.hidden_dims or min(self.hidden_dims) < 1:
+            raise SafegilError(f"hidden={','.join(map(str, self.hidden_dims))} must be one or more layer sizes >= 1")
+        if self.activation not in ACTIVATIONS:
+            raise SafegilError(f"activation={self.activation!r} must be one of {', '.join(ACTIVATIONS)}")
+        if any(s < 0 for s in self.seeds) or len(set(self.seeds)) != len(self.seeds):
+            raise SafegilError(f"seeds={','.join(map(str, self.seeds))} must be distinct integers >= 0")
+        if self.num_workers < 0:
+            raise SafegilError(f"num_workers={self.num_workers} must be >= 0")
+        check_device(self.device)
 
 
 def dataset_identity(dataset: Path) -> tuple[str, str]:
     """(repo_id, system) of a dataset, from its safegil config or, for other LeRobot datasets, its info."""
-    config = dataset / "safegil" / "config.json"
-    if config.is_file():
-        data = json.loads(config.read_text())
+    data = safegil_config(dataset)
+    if "config" in data:
         return data.get("repo_id", "local/data"), data["config"]["system"]
-    return "local/data", json.loads((dataset / "meta" / "info.json").read_text()).get("robot_type") or ""
+    return "local/data", check_dataset(dataset).get("robot_type") or ""
 
 
 def train_one(config: TrainConfig, seed: int, output_dir: Path) -> Path:
@@ -122,6 +131,8 @@ def train_command(
     hidden: Annotated[str, typer.Option(help="Hidden layer sizes, comma-separated.")] = "64,64,64",
     activation: Annotated[str, typer.Option(help="tanh, relu, gelu or elu.")] = "tanh",
     device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
+    fast_data: Annotated[bool, typer.Option(help="State-only datasets: batches from frames in memory (the same "
+                                                 "batches as lerobot's per-item loading, much faster).")] = True,
     num_workers: Annotated[int, typer.Option(help="Data-loader worker processes (0 = in the main process).")] = 0,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
 ) -> None:
@@ -133,6 +144,6 @@ def train_command(
         raise SafegilError(f"--seeds={seeds!r} and --hidden={hidden!r} must be comma-separated integers") from None
     path = run(TrainConfig(dataset=dataset, out_dir=out, seeds=seed_list, steps=steps, batch_size=batch_size,
                            lr=lr, hidden_dims=dims, activation=activation, device=device, num_workers=num_workers,
-                           overwrite=overwrite))
+                           fast_data=fast_data, overwrite=overwrite))
     for ckpt in checkpoints(path):
         typer.echo(f"checkpoint: {ckpt}")

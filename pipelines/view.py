@@ -48,8 +48,9 @@ def run(config: ViewConfig) -> Path:
     command = viewer_command(files)
     spawn = has_display() if config.spawn is None else config.spawn
     if spawn:
-        subprocess.Popen(command, start_new_session=True)
-        typer.echo(f"opened {len(files)} recording(s) in the Rerun viewer")
+        viewer = subprocess.Popen(command, start_new_session=True)
+        note = "" if has_display() else "; no display was found (DISPLAY, WAYLAND_DISPLAY unset): it may show nothing"
+        typer.echo(f"started the Rerun viewer (pid {viewer.pid}) on {len(files)} recording(s){note}")
     else:
         typer.echo("no display here; open the recording(s) on a machine with one:")
         typer.echo("  " + shlex.join(command))

@@ -8,7 +8,7 @@ from lerobot.configs import NormalizationMode, PreTrainedConfig
 from lerobot.optim import AdamConfig
 from lerobot.utils.constants import ACTION, OBS_STATE
 
-ACTIVATIONS = ("tanh", "relu", "gelu", "elu")
+from safegil_data.mlp import ACTIVATIONS
 
 
 @PreTrainedConfig.register_subclass("safegil_mlp")

@@ -15,14 +15,15 @@ from typing import Protocol
 import numpy as np
 import torch
 
-from safegil_data.errors import SafegilError
+from safegil_data.errors import SafegilError, check_device
 from safegil_data.injectors import injector_names, make_injector
 from safegil_data.mppi import MPPIConfig
 from safegil_data.registry import make_track_aware_system
-from safegil_data.scenes import Scene, SceneBatch, load_scene
+from safegil_data.scenes import Scene, SceneBatch, load_scene, validate_task_scene
 from safegil_data.systems.task import ExpertConfig, TaskSystem
 
 TERMINATIONS = ("collision", "success", "timeout")
+MAX_EPISODES = 100_000  # per collection (per round for DAgger): far beyond any study, far below running out of memory
 ON_POLICY_METHODS = ("dagger",)  # rounds of learner rollouts relabeled by the expert (safegil_data.dagger)
 
 
@@ -53,8 +54,10 @@ class CollectionConfig:
                                "racecar, unicycle")
         if self.method not in method_names():
             raise SafegilError(f"unknown method {self.method!r}; choose one of: {', '.join(method_names())}")
-        if self.episodes < 1:
-            raise SafegilError(f"episodes={self.episodes} must be >= 1")
+        if not 1 <= self.episodes <= MAX_EPISODES:
+            raise SafegilError(f"episodes={self.episodes} must be in [1, {MAX_EPISODES:,}]")
+        if not 0 <= self.seed < 2**63:
+            raise SafegilError(f"seed={self.seed} must be in [0, 2**63)")
         if self.d_bar_max_fraction is not None and not 0 <= self.d_bar_max_fraction < 1:
             raise SafegilError(f"d_bar_max={self.d_bar_max_fraction} x u_bar must be in [0, 1): the expert needs "
                                "room, |w| <= u_bar - d_bar")
@@ -62,10 +65,11 @@ class CollectionConfig:
             raise SafegilError(f"max_steps={self.max_steps} must be >= 1")
         if self.batch_size < 1:
             raise SafegilError(f"batch_size={self.batch_size} must be >= 1")
-        if self.device not in ("cpu", "cuda"):
-            raise SafegilError(f"device={self.device!r} must be cpu or cuda")
+        check_device(self.device)
         if self.scene is not None:
-            load_scene(self.scene)  # a malformed file fails here, before any work
+            if not system.scene_suites:
+                raise SafegilError(f"system {self.system!r} drives on a track: pass --track FILE, not --scene")
+            validate_task_scene(system, load_scene(self.scene))  # a malformed file fails here, before any work
 
     def make_system(self) -> TaskSystem:
         """The system, bound to ``track`` when one is given (only track-bound systems accept one)."""

@@ -12,13 +12,13 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
-import os
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 import numpy as np
 
 from safegil_data.collection import Episode
+from safegil_data.errors import SafegilError
 from safegil_data.systems.task import TaskSystem
 
 EPISODE_PREFIX = "safegil/"  # extra columns of meta/episodes/*.parquet
@@ -27,8 +27,8 @@ FRAME_FEATURES = ("observation.state", "observation.environment_state", "action"
 
 
 def quiet_lerobot() -> None:
-    """Offline, and without the torchcodec/FFmpeg traceback lerobot logs at import: safegil stores no video."""
-    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    """Without the torchcodec/FFmpeg traceback lerobot logs at import: safegil stores no video. (Offline mode is
+    safegil's commands' business, set by the CLI: importing the library or the policy plugin never changes it.)"""
     logging.getLogger("lerobot.utils.import_utils").setLevel(logging.ERROR)
 
 
@@ -115,8 +115,13 @@ class DatasetWriter:
         self.task = task
         self._fast = state_only_fast_path(self.features) if fast else contextlib.nullcontext()
         self._fast.__enter__()
-        self.dataset = LeRobotDataset.create(repo_id=repo_id, fps=self.fps, features=self.features, root=root,
-                                             robot_type=system.name, use_videos=False)
+        try:
+            self.dataset = LeRobotDataset.create(repo_id=repo_id, fps=self.fps, features=self.features, root=root,
+                                                 robot_type=system.name, use_videos=False)
+        except BaseException:
+            self._fast.__exit__(None, None, None)  # the writer's patches never outlive its own calls
+            raise
+        self.root = Path(root)
         self._pending: dict = {}
         original = self.dataset.meta.save_episode
 
@@ -150,7 +155,17 @@ class DatasetWriter:
             self.dataset.finalize()
         finally:
             self._fast.__exit__(None, None, None)
+        sort_stats_keys(self.root)
 
+
+def sort_stats_keys(root: Path) -> None:
+    """Rewrite meta/stats.json with sorted keys: lerobot builds it from a set, so its key order follows Python's
+    hash randomization and two identical runs would differ in bytes. Same format otherwise (lerobot's write_json)."""
+    path = Path(root) / "meta" / "stats.json"
+    if path.is_file():
+        stats = json.loads(path.read_text(encoding="utf-8"))
+        with open(path, "w", encoding="utf-8") as f:
+            json.dump(stats, f, indent=4, ensure_ascii=False, sort_keys=True)
 
 def write_episodes(root: Path, repo_id: str, system: TaskSystem, task: str, episodes: Iterable[Episode], *,
                    fast: bool = True) -> Path:
@@ -171,6 +186,11 @@ def read_episode_metadata(root: str | Path):
     if not files:
         raise FileNotFoundError(f"{root} has no meta/episodes parquet: not a finalized LeRobot dataset")
     frame = pd.concat([pd.read_parquet(f) for f in files], ignore_index=True)
+    missing = [c for c in ("obstacles", "scene", "final_state", "termination") if EPISODE_PREFIX + c not in frame]
+    if missing:
+        raise SafegilError(f"dataset {str(root)!r} lacks the per-episode safegil metadata "
+                           f"({', '.join(EPISODE_PREFIX + c for c in missing)} in meta/episodes): lerobot's editing "
+                           "tools drop it; docs/collection.md says how to subset or merge and keep it")
     keep = ["episode_index", "length"] + [c for c in frame.columns if c.startswith(EPISODE_PREFIX)]
     out = frame[keep].rename(columns=lambda c: c.removeprefix(EPISODE_PREFIX))
     for column in ("obstacles", "scene", "final_state"):

@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from safegil_data.errors import SafegilError
@@ -126,6 +127,23 @@ def load_scene(path: str | Path) -> Scene:
     except json.JSONDecodeError as err:
         raise SceneError(f"scene file {str(path)!r} is not valid JSON: {err.msg} at line {err.lineno}") from None
     return Scene.from_dict(data, source=str(path))
+
+
+def validate_task_scene(system, scene: Scene) -> Scene:
+    """A scene a task can run in: at least one cylinder (else l(x) is infinite and the dataset's statistics are
+    not valid JSON), and neither the goal nor a fixed start inside a cylinder."""
+    source = scene.name
+    if not scene.obstacles:
+        raise SceneError(f"scene {source!r} has no obstacles: l(x) would be infinite; add at least one cylinder")
+    points = {"goal": np.asarray(system.goal_of(scene), np.float64)[:2]}
+    if scene.start is not None:
+        points["start"] = np.asarray(scene.start[:2], np.float64)
+    for label, (px, py) in points.items():
+        for i, o in enumerate(scene.obstacles):
+            if math.hypot(px - o.x, py - o.y) <= o.radius:
+                raise SceneError(f"scene {source!r}: the {label} ({px:g}, {py:g}) lies inside obstacles[{i}] "
+                                 f"(x={o.x:g}, y={o.y:g}, radius={o.radius:g} m)")
+    return scene
 
 
 def save_scene(scene: Scene, path: str | Path) -> Path:

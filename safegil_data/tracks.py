@@ -22,6 +22,28 @@ from safegil_data.errors import SafegilError
 CENTERLINE_SUFFIX = "_centerline"
 COLUMNS = ("x_m", "y_m", "w_tr_right_m", "w_tr_left_m")
 MIN_WAYPOINTS = 8
+MAX_FOLDED_WAYPOINTS = 8  # waypoints where an edge may fold (hairpins of real maps); more rejects the track
+
+
+def _first_crossing(points: np.ndarray, chunk: int = 256) -> tuple[int, int] | None:
+    """(i, j), i < j, of the first pair of non-adjacent segments of a closed polyline that intersect, or None."""
+    p0, p1 = points, np.roll(points, -1, axis=0)  # (P, 2) segment i runs p0[i] -> p1[i]
+    n = len(points)
+    d = p1 - p0
+
+    def side(o, direction, q):  # sign of the cross product (direction x (q - o)), broadcast
+        return np.sign(direction[..., 0] * (q[..., 1] - o[..., 1]) - direction[..., 1] * (q[..., 0] - o[..., 0]))
+
+    for lo in range(0, n, chunk):
+        i = np.arange(lo, min(lo + chunk, n))[:, None]  # (C, 1)
+        j = np.arange(n)[None, :]  # (1, P)
+        a0, ad, b0, b1, bd = p0[i], d[i], p0[j], p1[j], d[j]
+        hit = ((side(a0, ad, b0) * side(a0, ad, b1) < 0) & (side(b0, bd, a0) * side(b0, bd, p1[i]) < 0)
+               & (j > i + 1) & ~((i == 0) & (j == n - 1)))  # (C, P) proper crossings of non-neighbours
+        if hit.any():
+            ci, cj = np.argwhere(hit)[0]
+            return int(i[ci, 0]), int(cj)
+    return None
 
 
 class TrackError(SafegilError):
@@ -56,6 +78,31 @@ class Track:
         if np.any(self.segment_lengths < 1e-6):
             bad = int(np.argmin(self.segment_lengths))
             raise TrackError(f"{self.name}: waypoints {bad} and {(bad + 1) % len(c)} coincide")
+        crossing = _first_crossing(c)
+        if crossing is not None:
+            i, j = crossing
+            raise TrackError(f"{self.name}: the centerline crosses itself: segment {i} (waypoint {i} at "
+                             f"({c[i, 0]:g}, {c[i, 1]:g})) intersects segment {j} (waypoint {j} at "
+                             f"({c[j, 0]:g}, {c[j, 1]:g}))")
+        self._check_folds(c)
+
+    def _check_folds(self, c: np.ndarray) -> None:
+        """An edge folds over itself where its half-width exceeds the radius of curvature on the inner side.
+        Real maps have the odd folded waypoint in hairpins (Spielberg: a few); more is a broken track."""
+        before, after = np.roll(c, 1, axis=0), np.roll(c, -1, axis=0)
+        a, b = np.linalg.norm(c - before, axis=1), np.linalg.norm(after - c, axis=1)
+        chord = np.linalg.norm(after - before, axis=1)
+        cross = (c - before)[:, 0] * (after - c)[:, 1] - (c - before)[:, 1] * (after - c)[:, 0]  # > 0: left turn
+        with np.errstate(divide="ignore"):
+            radius = a * b * chord / np.maximum(2 * np.abs(cross), 1e-300)  # circumradius of three waypoints
+        inner = np.where(cross > 0, self.width_left, self.width_right)
+        folded = np.flatnonzero(inner > radius)
+        if folded.size > MAX_FOLDED_WAYPOINTS:
+            i = int(folded[0])
+            side = "left" if cross[i] > 0 else "right"
+            raise TrackError(f"{self.name}: the {side} edge folds over itself at {folded.size} waypoints (at most "
+                             f"{MAX_FOLDED_WAYPOINTS} allowed), first at waypoint {i}: w_tr_{side}_m={inner[i]:g} "
+                             f"> radius of curvature {radius[i]:.3g} m")
 
     @property
     def segment_lengths(self) -> np.ndarray:

@@ -1,0 +1,224 @@
+"""The bad-input matrix: every case is exit status 2, one line naming the value, no traceback, nothing written.
+
+Inputs live in a module fixture; each case runs in its own empty directory and must leave it as it was.
+"""
+
+import json
+import shutil
+
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from pipelines.cli import app
+
+runner = CliRunner()
+TINY = ["--samples", "16", "--horizon", "4", "--top-k", "2"]
+
+
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory):
+    base = tmp_path_factory.mktemp("inputs")
+    for system in ("unicycle", "quadrotor"):
+        result = runner.invoke(app, ["collect", "--system", system, "--method", "none", "--episodes", "1",
+                                     "--max-steps", "5", "--out", str(base / system), "--no-record"])
+        assert result.exit_code == 0, result.output
+    scenes = {
+        "bad_json": "not json",
+        "not_list": '{"obstacles": 3}',
+        "radius_str": '{"obstacles": [{"x": 1, "y": 2, "radius": "big"}]}',
+        "radius_neg": '{"obstacles": [{"x": 1, "y": 2, "radius": -1}]}',
+        "empty": '{"obstacles": []}',
+        "on_goal": '{"obstacles": [{"x": 10, "y": 0, "radius": 0.5}]}',
+        "on_start": '{"obstacles": [{"x": 0, "y": 0, "radius": 0.5}], "start": [0, 0, 0]}',
+        "bounds": '{"obstacles": [{"x": 5, "y": 0, "radius": 0.5}], "bounds": [[1, 0], [0, 1]]}',
+        "good": '{"obstacles": [{"x": 5, "y": 0, "radius": 0.5}]}',
+    }
+    for name, text in scenes.items():
+        (base / f"{name}.json").write_text(text)
+    (base / "short_centerline.csv").write_text("x_m, y_m\n1, 2\n")
+    ring = [(10 * torch.cos(t).item(), 10 * torch.sin(t).item()) for t in torch.linspace(0, 6.28, 40)[:-1]]
+    crossing = ring[:20] + [(x, -y) for x, y in ring[20:]][::-1]
+    (base / "crossing_centerline.csv").write_text("".join(f"{x}, {y}, 1, 1\n" for x, y in crossing))
+    (base / "folded_centerline.csv").write_text("".join(f"{x / 4}, {y / 4}, 3, 3\n" for x, y in ring))
+    edited = base / "edited"
+    shutil.copytree(base / "unicycle", edited)
+    shutil.rmtree(edited / "safegil")
+    corrupt = base / "corrupt_info"
+    shutil.copytree(base / "unicycle", corrupt)
+    (corrupt / "meta" / "info.json").write_text("{oops")
+    bad_parquet = base / "bad_parquet"
+    shutil.copytree(base / "unicycle", bad_parquet)
+    (bad_parquet / "data" / "chunk-000" / "file-000.parquet").write_bytes(b"not parquet")
+    no_data = base / "no_data"
+    shutil.copytree(base / "unicycle", no_data)
+    shutil.rmtree(no_data / "data")
+    (base / "plain").mkdir()
+    (base / "a_file").write_text("x")
+    (base / "runs_bad" / "r").mkdir(parents=True)
+    (base / "runs_bad" / "r" / "metrics.json").write_text("{}")
+    (base / "empty_runs").mkdir()
+    return base
+
+
+# (command, fragment of the one-line error); {X} is replaced by the inputs directory, OUT by a fresh output path
+COLLECT = ["collect", "--system", "unicycle", "--method", "none", "--episodes", "1", "--out", "OUT"]
+EVAL = ["eval", "--policy", "expert", "--system", "unicycle", "--out", "OUT"]
+TRAIN = ["train", "--dataset", "{X}/unicycle", "--out", "OUT"]
+CASES = [
+    # collect
+    (["collect", "--system", "nope", "--method", "none", "--episodes", "1", "--out", "OUT"], "unknown system 'nope'"),
+    (["collect", "--system", "dubins", "--method", "none", "--episodes", "1", "--out", "OUT"], "'dubins' has no task"),
+    (["collect", "--system", "unicycle", "--method", "nope", "--episodes", "1", "--out", "OUT"], "method 'nope'"),
+    ([*COLLECT[:6], "0", *COLLECT[7:]], "episodes=0"),
+    ([*COLLECT[:6], "-3", *COLLECT[7:]], "episodes=-3"),
+    ([*COLLECT[:6], "1000000000", *COLLECT[7:]], "episodes=1000000000"),
+    ([*COLLECT[:6], "100000000000000000000", *COLLECT[7:]], "episodes=100000000000000000000"),
+    ([*COLLECT, "--seed", "-1"], "seed=-1"),
+    ([*COLLECT, "-N", "0"], "N=0"),
+    ([*COLLECT, "-N", "-5"], "N=-5"),
+    ([*COLLECT, "-H", "0"], "H=0"),
+    ([*COLLECT, "-K", "0"], "K=0"),
+    ([*COLLECT, "-K", "5000"], "K=5000"),
+    ([*COLLECT, "--temperature", "0"], "lambda=0"),
+    ([*COLLECT, "--temperature", "-1"], "lambda=-1"),
+    ([*COLLECT, "--d-bar-max", "1.0"], "d_bar_max=1.0"),
+    ([*COLLECT, "--d-bar-max", "-0.1"], "d_bar_max=-0.1"),
+    ([*COLLECT, "--max-steps", "0"], "max_steps=0"),
+    ([*COLLECT, "--batch-size", "0"], "batch_size=0"),
+    ([*COLLECT, "--device", "tpu"], "device='tpu'"),
+    ([*COLLECT, "--scene", "{X}/missing.json"], "missing.json' does not exist"),
+    ([*COLLECT, "--scene", "{X}/bad_json.json"], "is not valid JSON"),
+    ([*COLLECT, "--scene", "{X}/not_list.json"], "'obstacles' must be a list"),
+    ([*COLLECT, "--scene", "{X}/radius_str.json"], "radius='big'"),
+    ([*COLLECT, "--scene", "{X}/radius_neg.json"], "radius=-1"),
+    ([*COLLECT, "--scene", "{X}/empty.json"], "has no obstacles"),
+    ([*COLLECT, "--scene", "{X}/on_goal.json"], "the goal (10, 0) lies inside obstacles[0]"),
+    ([*COLLECT, "--scene", "{X}/on_start.json"], "the start (0, 0) lies inside obstacles[0]"),
+    ([*COLLECT, "--scene", "{X}/bounds.json"], "bounds for x = [1.0, 0.0]"),
+    (["collect", "--system", "racecar", "--method", "none", "--episodes", "1", "--scene", "{X}/good.json", "--out",
+      "OUT"], "drives on a track"),
+    ([*COLLECT, "--track", "{X}/short_centerline.csv"], "--track is for the racecar"),
+    (["collect", "--system", "racecar", "--method", "none", "--episodes", "1", "--track", "{X}/nope.csv", "--out",
+      "OUT"], "nope.csv"),
+    (["collect", "--system", "racecar", "--method", "none", "--episodes", "1", "--track", "{X}/short_centerline.csv",
+      "--out", "OUT"], "'x_m, y_m' is not 4 numbers"),
+    (["collect", "--system", "racecar", "--method", "none", "--episodes", "1", "--track",
+      "{X}/crossing_centerline.csv", "--out", "OUT"], "crosses itself"),
+    (["collect", "--system", "racecar", "--method", "none", "--episodes", "1", "--track",
+      "{X}/folded_centerline.csv", "--out", "OUT"], "folds over itself"),
+    ([*COLLECT, "--repo-id", "../../etc x"], "repo id '../../etc x'"),
+    ([*COLLECT, "--repo-id", "a--b"], "repo id 'a--b'"),
+    ([*COLLECT[:-1], "{X}/unicycle"], "already exists; pass --overwrite"),
+    ([*COLLECT[:-1], "{X}/a_file", "--overwrite"], "is a file, not a directory"),
+    ([*COLLECT[:-1], "{X}", "--scene", "{X}/good.json", "--overwrite"], "overlaps the input"),
+    (["collect", "--system", "racecar", "--method", "dagger", "--episodes", "1", "--beta", "2", "--out", "OUT"],
+     "beta=2.0"),
+    (["collect", "--system", "racecar", "--method", "dagger", "--episodes", "1", "--rounds", "0", "--out", "OUT"],
+     "rounds=0"),
+    (["collect", "--system", "racecar", "--method", "dagger", "--episodes", "1", "--dagger-hidden", "a,b", "--out",
+      "OUT"], "--dagger-hidden='a,b'"),
+    # train
+    (["train", "--dataset", "{X}/missing", "--out", "OUT"], "missing' is not a LeRobot dataset"),
+    (["train", "--dataset", "{X}/plain", "--out", "OUT"], "plain' is not a LeRobot dataset"),
+    (["train", "--dataset", "{X}/corrupt_info", "--out", "OUT"], "info.json' is not valid JSON"),
+    (["train", "--dataset", "{X}/bad_parquet", "--out", "OUT"], "file-000.parquet' is not a readable parquet"),
+    (["train", "--dataset", "{X}/no_data", "--out", "OUT"], "has no parquet files under data/"),
+    ([*TRAIN, "--steps", "0"], "steps=0"),
+    ([*TRAIN, "--batch-size", "0"], "batch_size=0"),
+    ([*TRAIN, "--lr", "0"], "lr=0.0"),
+    ([*TRAIN, "--lr", "-1"], "lr=-1.0"),
+    ([*TRAIN, "--hidden", "64,-3"], "hidden=64,-3"),
+    ([*TRAIN, "--hidden", "a,b"], "--hidden='a,b'"),
+    ([*TRAIN, "--activation", "swish"], "activation='swish'"),
+    ([*TRAIN, "--seeds", "1,1"], "seeds=1,1"),
+    ([*TRAIN, "--seeds", "-1"], "seeds=-1"),
+    ([*TRAIN, "--device", "tpu"], "device='tpu'"),
+    ([*TRAIN, "--num-workers", "-1"], "num_workers=-1"),
+    (["train", "--dataset", "{X}/unicycle", "--out", "{X}/unicycle", "--overwrite"], "overlaps the input"),
+    (["train", "--dataset", "{X}/unicycle/data", "--out", "{X}/unicycle", "--overwrite"], "overlaps the input"),
+    (["train", "--dataset", "{X}/unicycle", "--out", "{X}/unicycle/sub", "--overwrite"], "overlaps the input"),
+    (["train", "--dataset", "{X}/unicycle", "--out", "{X}/quadrotor"], "already exists"),
+    # eval
+    (["eval", "--policy", "{X}/missing", "--system", "unicycle", "--out", "OUT"], "missing' does not exist"),
+    (["eval", "--policy", "expert", "--system", "nope", "--out", "OUT"], "unknown system 'nope'"),
+    ([*EVAL, "--dynamics", "isaac"], "dynamics='isaac'"),
+    ([*EVAL, "--starts", "0"], "starts=0"),
+    ([*EVAL, "--scenes", "-1"], "--scenes=-1"),
+    ([*EVAL, "--scene-seed", "-1"], "--scene-seed=-1"),
+    ([*EVAL, "--safety-filter", "--filter-every", "0"], "--filter-every=0"),
+    ([*EVAL, "--scene", "{X}/bad_json.json"], "is not valid JSON"),
+    ([*EVAL, "--scene", "{X}/empty.json"], "has no obstacles"),
+    ([*EVAL, "--scene", "{X}/on_goal.json"], "the goal (10, 0)"),
+    ([*EVAL, "--device", "tpu"], "device='tpu'"),
+    ([*EVAL, "--laps", "2"], "--laps is for the racecar"),
+    ([*EVAL, "--track", "{X}/short_centerline.csv"], "--track is for the racecar"),
+    (["eval", "--policy", "expert", "--system", "racecar", "--scene", "{X}/good.json", "--out", "OUT"],
+     "drives on a track"),
+    (["eval", "--policy", "expert", "--system", "racecar", "--scenes", "3", "--out", "OUT"], "drives on a track"),
+    (["eval", "--policy", "expert", "--system", "racecar", "--track", "{X}/nope.csv", "--out", "OUT"],
+     "nope.csv' does not exist"),
+    (["eval", "--policy", "expert", "--system", "racecar", "--track", "{X}/crossing_centerline.csv", "--out", "OUT"],
+     "crosses itself"),
+    (["eval", "--policy", "{X}/plain", "--system", "unicycle", "--out", "OUT"], "no checkpoint in"),
+    (["eval", "--policy", "{X}/plain", "--system", "unicycle", "--out", "{X}/plain/o"], "overlaps the input"),
+    (["eval", "--policy", "expert", "--system", "unicycle", "--scene", "{X}/good.json", "--out", "{X}/good.json",
+      "--overwrite"], "overlaps the input"),
+    # inspect
+    (["inspect", "{X}/plain", "--out", "OUT"], "plain' is not a LeRobot dataset"),
+    (["inspect", "{X}/corrupt_info", "--out", "OUT"], "info.json' is not valid JSON"),
+    (["inspect", "{X}/bad_parquet", "--out", "OUT"], "is not a readable parquet file"),
+    (["inspect", "{X}/edited", "--out", "OUT"], "edited' has no safegil/config.json"),
+    (["inspect", "{X}/unicycle", "--against", "{X}/quadrotor", "--out", "OUT"], "different systems"),
+    (["inspect", "{X}/unicycle", "--out", "{X}/unicycle", "--overwrite"], "overlaps the input"),
+    (["inspect", "{X}/unicycle", "--out", "{X}/unicycle/meta", "--overwrite"], "overlaps the input"),
+    # report
+    (["report", "--runs", "{X}/empty_runs", "--out", "OUT"], "no metrics.json under"),
+    (["report", "--runs", "{X}/runs_bad", "--out", "OUT"], "is not a metrics.json written by `safegil eval`"),
+    (["report", "--runs", "{X}/runs_bad", "--out", "{X}/runs_bad/report"], "overlaps the input"),
+    # bench
+    (["bench", "mppi", "--out", "OUT", "--min-time", "-1"], "min_time=-1.0"),
+    (["bench", "mppi", "--out", "OUT", "--batches", "0"], "batches=(0,)"),
+    (["bench", "mppi", "--out", "OUT", "--batches", "x"], "--batches='x'"),
+    (["bench", "collect", "--out", "OUT", "--system", "racecar"], "system='racecar'"),
+    (["bench", "collect", "--out", "OUT", "--episodes", "0"], "episodes=0"),
+    (["bench", "write", "--out", "OUT", "--episodes", "0"], "episodes=0"),
+    (["bench", "write", "--out", "OUT", "--frames", "0"], "frames=0"),
+    (["bench", "train", "--out", "OUT", "--batches", "0"], "batches=(0,)"),
+    (["bench", "train", "--out", "OUT", "--episodes", "0"], "episodes=0"),
+    # verify and view
+    (["verify", "dubins", "--out", "OUT", "--n-states", "0"], "n_states=0"),
+    (["verify", "dubins", "--out", "OUT", "--scene", "{X}/empty.json"], "has no obstacles"),
+    (["verify", "dubins", "--out", "OUT", "--device", "tpu"], "device='tpu'"),
+    (["view", "{X}/missing"], "missing' does not exist"),
+    (["view", "{X}/plain"], "no .rrd recording in"),
+]
+if not torch.cuda.is_available():
+    CASES += [([*COLLECT, "--device", "cuda"], "torch sees no CUDA device"),
+              ([*TRAIN, "--device", "cuda"], "torch sees no CUDA device")]
+
+
+def _tree(root):
+    return sorted(str(p.relative_to(root)) for p in root.rglob("*"))
+
+
+@pytest.mark.parametrize("args, fragment", CASES, ids=[f"{a[0]}-{i}" for i, (a, _) in enumerate(CASES)])
+def test_bad_input_is_one_line_error_that_writes_nothing(inputs, tmp_path, args, fragment):
+    before = _tree(inputs)
+    argv = [a.replace("{X}", str(inputs)).replace("OUT", str(tmp_path / "out")) for a in args]
+    result = runner.invoke(app, argv)
+    lines = result.output.strip().splitlines()
+    assert result.exit_code == 2, result.output
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "Traceback" not in result.output, result.output
+    assert fragment in lines[0], lines[0]
+    assert list(tmp_path.iterdir()) == [] and _tree(inputs) == before
+
+
+def test_the_matrix_covers_every_stage():
+    assert len(CASES) >= 80
+    assert {a[0] for a, _ in CASES} == {"collect", "train", "eval", "inspect", "report", "bench", "verify", "view"}
+
+
+def test_the_datasets_the_matrix_reads_are_fine(inputs):
+    info = json.loads((inputs / "unicycle" / "meta" / "info.json").read_text())
+    assert info["total_episodes"] == 1 and info["robot_type"] == "unicycle"
