@@ -16,7 +16,7 @@ EPISODES ?= 40
 SEED ?= 0
 
 
-.PHONY: help setup test demo reproduce-quadrotor reproduce-racing lint verify bench bench-collect bench-write collect inspect clean
+.PHONY: help setup test demo reproduce-quadrotor reproduce-racing lint verify bench bench-collect bench-write bench-train collect inspect clean
 
 help:
 	@echo "make demo          the whole pipeline on the embedded default, small and fast (installs first)"
@@ -30,6 +30,7 @@ help:
 	@echo "make bench         MPPI throughput vs pytorch_mppi -> $(OUT)/bench"
 	@echo "make bench-collect 80 quadrotor demonstrations at the paper's settings, timed"
 	@echo "make bench-write   dataset writing frames/s, fast path vs lerobot's default"
+	@echo "make bench-train   training steps/s through lerobot's loop, in-memory batches vs lerobot's default"
 	@echo "make lint          ruff"
 
 setup: $(BIN)/safegil
@@ -152,6 +153,9 @@ bench: setup
 
 bench-collect: setup
 	$(BIN)/safegil bench collect --out $(OUT)/bench_collect --overwrite
+
+bench-train: setup
+	$(BIN)/safegil bench train --out $(OUT)/bench_train --overwrite
 
 bench-write: setup
 	$(BIN)/safegil bench write --out $(OUT)/bench_write --overwrite

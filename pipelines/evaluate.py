@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import time
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Annotated
 
@@ -27,15 +26,11 @@ from safegil_data.outputs import check_not_overlapping, staged_output, to_jsonab
 from safegil_data.progress import progress_bar
 from safegil_data.provenance import checkpoint_provenance
 from safegil_data.registry import make_track_aware_system
-from safegil_data.scenes import SceneBatch, load_scene, save_scene, validate_task_scene
+from safegil_data.scenes import SceneBatch, default_test_scene, load_scene, save_scene, validate_task_scene
 from safegil_data.suites import suite_cases
 from safegil_data.systems.task import TaskSystem
 
 DYNAMICS = ("model", "mujoco")
-
-
-def default_test_scene(system: str) -> Path:
-    return Path(str(resources.files("safegil_data") / "assets" / "scenes" / f"{system}_test.json"))
 
 
 @dataclass(frozen=True)

@@ -19,9 +19,10 @@ _METHODS = {
 def write_card(root: Path, repo_id: str, system: TaskSystem, resolved, summary: dict) -> Path:
     config = resolved.config
     t = summary["terminations"]
+    tags = list(dict.fromkeys(["LeRobot", "safegil", "mpc-safegil", "imitation-learning", "safety", system.name,
+                               config.method]))  # each once: the method may be mpc-safegil itself
     front = "\n".join([
-        "---", "license: apache-2.0", "task_categories:", "- robotics", "tags:", "- LeRobot", "- safegil",
-        "- mpc-safegil", "- imitation-learning", "- safety", f"- {system.name}", f"- {config.method}",
+        "---", "license: apache-2.0", "task_categories:", "- robotics", "tags:", *(f"- {t}" for t in tags),
         "configs:", "- config_name: default", "  data_files: data/*/*.parquet", "---"])
     hyper = {
         "system": system.name, "method": config.method, "episodes": config.episodes, "seed": config.seed,
@@ -32,15 +33,14 @@ def write_card(root: Path, repo_id: str, system: TaskSystem, resolved, summary: 
         **({"track": system.describe()["track"]} if hasattr(system, "track") else {}),
     }
     obs_names = ", ".join(system.observation_names[:3]) + ", ..."
-    expert = "pure pursuit on the track's centerline" if type(resolved.expert).__name__ == "PurePursuitConfig" \
-        else "sampling-based MPC"
+    expert = resolved.expert.description
     how = ("the current learner drives (the expert's action is executed with probability beta**round); "
            "`disturbance` is what the learner added to the label" if config.method == "dagger" else
            "the injector adds a disturbance; the system steps with `applied_action = clip(action + disturbance)`")
     body = f"""
 # {repo_id}
 
-{_METHODS[config.method].capitalize()} for the `{system.name}` system, made with safegil (an
+{_METHODS[config.method][0].upper() + _METHODS[config.method][1:]} for the `{system.name}` system, made with safegil (an
 implementation of MPC-SafeGIL, Qiu, Ciftci and Bansal: *Safety-Aware Imitation Learning via MPC-Guided
 Disturbance Injection*).
 

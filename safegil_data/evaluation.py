@@ -172,8 +172,8 @@ class ModelPlant:
     def __init__(self, system: TaskSystem) -> None:
         self.system = system
 
-    def reset(self, starts: np.ndarray) -> None:
-        pass
+    def reset(self, starts: np.ndarray, seed: int | None = None) -> None:
+        pass  # noiseless: nothing to reseed
 
     def step(self, x: torch.Tensor, u: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
         return self.system.step(x, u)  # (A, nx)

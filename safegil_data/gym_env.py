@@ -4,6 +4,9 @@
 runs a safegil checkpoint in the same test scene and protocol as ``safegil eval`` (episode i starts from the
 i-th of the equally spaced lateral starts). Observations are ``{"agent_pos": sensors}``, which lerobot maps to
 ``observation.state``; ``info["is_success"]`` reports success.
+
+Gymnasium 1.x has no plugin entry points: ``gym.make("safegil_data.gym_env:safegil/Quadrotor-v0")`` imports this
+module (which registers the ids) and makes the env in one call; after an import, ``gym.make("safegil/Quadrotor-v0")``.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_STATE
 
 from safegil_data.registry import make_system
-from safegil_data.scenes import SceneBatch, load_scene
+from safegil_data.scenes import SceneBatch, default_test_scene, load_scene
 
 TASKS = {"Quadrotor-v0": "quadrotor", "Unicycle-v0": "unicycle"}
 RENDER_PIXELS = 96
@@ -28,8 +31,7 @@ class SafegilNavEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 15}
 
     def __init__(self, system: str = "quadrotor", scene: str | None = None, starts: int = 100,
-                 dynamics: str = "model", render_mode: str = "rgb_array") -> None:
-        from pipelines.evaluate import default_test_scene
+                 dynamics: str = "model", render_mode: str | None = None) -> None:
         from safegil_data.evaluation import ModelPlant
 
         self.system = make_system(system)
@@ -45,8 +47,14 @@ class SafegilNavEnv(gym.Env):
             self.plant = mujoco_plant(self.system, self.scene, 1)
         low, high = self.system.u_low.numpy(), self.system.u_high.numpy()
         self.action_space = gym.spaces.Box(low, high, dtype=np.float32)
-        self.observation_space = gym.spaces.Dict({"agent_pos": gym.spaces.Box(
-            -np.inf, np.inf, (self.system.n_obs,), np.float32)})
+        # the range readings lead the observation: [0, max range]; the rest (velocities, goal) is unbounded
+        rays = self.system.ray_angles(torch.zeros(1, self.system.nx)).shape[1]
+        low = np.full(self.system.n_obs, -np.inf, np.float32)
+        high = np.full(self.system.n_obs, np.inf, np.float32)
+        low[:rays], high[:rays] = 0.0, self.system.ray_max_range_m
+        self.observation_space = gym.spaces.Dict({"agent_pos": gym.spaces.Box(low, high, dtype=np.float32)})
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode={render_mode!r} must be None or one of {self.metadata['render_modes']}")
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": round(1 / self.system.dt)}
         self.task_description = self.system.preset.task
@@ -62,7 +70,8 @@ class SafegilNavEnv(gym.Env):
         self._episode = (self._episode + 1) if seed is None else seed
         start = self.starts[self._episode % len(self.starts)]
         self.x = torch.from_numpy(start[None].copy())
-        self.plant.reset(start[None])
+        # a seed restarts the sensor noise too, so two resets with one seed observe the same
+        self.plant.reset(start[None], seed=None if seed is None else int(self.np_random.integers(2**63)))
         obs, _ = self._observe()
         return obs, {"is_success": False}
 
@@ -77,6 +86,8 @@ class SafegilNavEnv(gym.Env):
         return obs, reward, success or collided, False, {"is_success": success, "collision": collided}
 
     def render(self):
+        if self.render_mode is None:
+            return None
         (x0, x1), (y0, y1) = self.scene.bounds or ((-1, 11), (-5, 5))
         ys, xs = np.mgrid[0:RENDER_PIXELS, 0:RENDER_PIXELS]
         px = x0 + (xs + 0.5) / RENDER_PIXELS * (x1 - x0)
@@ -124,4 +135,5 @@ class SafegilEnvConfig(EnvConfig):
 
     @property
     def gym_kwargs(self) -> dict:
-        return {"max_episode_steps": self.episode_length, "scene": self.scene, "dynamics": self.dynamics}
+        return {"max_episode_steps": self.episode_length, "scene": self.scene, "dynamics": self.dynamics,
+                "render_mode": "rgb_array"}  # lerobot-eval renders episodes into its videos

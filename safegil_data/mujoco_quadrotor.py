@@ -106,7 +106,10 @@ class MujocoQuadrotorPlant:
     def _qvel(self) -> np.ndarray:
         return self.data.qvel.reshape(self.batch, 6)
 
-    def reset(self, starts: np.ndarray) -> None:
+    def reset(self, starts: np.ndarray, seed: int | None = None) -> None:
+        """``seed`` restarts the sensor noise (a gymnasium ``reset(seed=...)``); None continues its stream."""
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
         self.mujoco.mj_resetData(self.model, self.data)
         qpos, qvel = self._qpos(), self._qvel()
         qpos[:, 0:2], qpos[:, 2], qpos[:, 3] = starts[:, 0:2], FLIGHT_HEIGHT_M, 1.0

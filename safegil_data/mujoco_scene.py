@@ -101,8 +101,8 @@ class MujocoScenePlant:
         self.system = system
         self.world = MujocoScene(scene, system)
 
-    def reset(self, starts: np.ndarray) -> None:
-        pass
+    def reset(self, starts: np.ndarray, seed: int | None = None) -> None:
+        pass  # noiseless: nothing to reseed
 
     def step(self, x: torch.Tensor, u: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
         return self.system.step(x, u)

@@ -100,8 +100,8 @@ class MujocoTrackPlant:
         self.system = system
         self.world = MujocoTrack(system.track)
 
-    def reset(self, starts: np.ndarray) -> None:
-        pass
+    def reset(self, starts: np.ndarray, seed: int | None = None) -> None:
+        pass  # noiseless: nothing to reseed
 
     def step(self, x: torch.Tensor, u: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
         return self.system.step(x, u)

@@ -1,10 +1,17 @@
-"""Progress bars (rich) for long work; quiet when SAFEGIL_QUIET=1 (tests)."""
+"""Progress bars (rich, on stderr) for long work; quiet when SAFEGIL_QUIET=1 (tests)."""
 
 from __future__ import annotations
 
 import contextlib
 import os
 from collections.abc import Callable, Iterator
+
+
+def _stderr():
+    """Progress goes to stderr: stdout stays the command's result, fit for pipes and files."""
+    from rich.console import Console
+
+    return Console(stderr=True)
 
 
 @contextlib.contextmanager
@@ -25,7 +32,7 @@ def progress_bar(description: str, total: int | None, unit: str = "") -> Iterato
 
     columns = [SpinnerColumn(), TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                TextColumn(unit), TimeElapsedColumn(), TimeRemainingColumn()]
-    with Progress(*columns, transient=False) as progress:
+    with Progress(*columns, transient=False, console=_stderr()) as progress:
         task = progress.add_task(description, total=total)
         yield lambda n=1: progress.advance(task, n)
         if total is None:
@@ -60,6 +67,6 @@ def collection_progress(description: str, episodes: int) -> Iterator[_Counts]:
     columns = [TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("episodes"),
                TextColumn("{task.fields[frames]:,} frames, {task.fields[collisions]} collisions"),
                TimeElapsedColumn()]
-    with Progress(*columns) as progress:
+    with Progress(*columns, console=_stderr()) as progress:
         task = progress.add_task(description, total=episodes, frames=0, collisions=0)
         yield _Counts(lambda c: progress.update(task, completed=c.episodes, frames=c.frames, collisions=c.collisions))

@@ -11,6 +11,7 @@ import json
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -129,13 +130,18 @@ def load_scene(path: str | Path) -> Scene:
     return Scene.from_dict(data, source=str(path))
 
 
+def default_test_scene(system: str) -> Path:
+    """The shipped test scene of a system (``assets/scenes/<system>_test.json``): the paper's evaluation scene."""
+    return Path(str(resources.files("safegil_data") / "assets" / "scenes" / f"{system}_test.json"))
+
+
 def validate_task_scene(system, scene: Scene) -> Scene:
     """A scene a task can run in: at least one cylinder (else l(x) is infinite and the dataset's statistics are
     not valid JSON), and neither the goal nor a fixed start inside a cylinder."""
     source = scene.name
     if not scene.obstacles:
         raise SceneError(f"scene {source!r} has no obstacles: l(x) would be infinite; add at least one cylinder")
-    points = {"goal": np.asarray(system.goal_of(scene), np.float64)[:2]}
+    points = {"goal": np.asarray(system.goal_of(scene), np.float64)[:2]} if system.goal_is_a_point else {}
     if scene.start is not None:
         points["start"] = np.asarray(scene.start[:2], np.float64)
     for label, (px, py) in points.items():

@@ -56,6 +56,10 @@ def test_labels_are_the_expert_actions_and_the_applied_action_is_clipped():
         assert (e.disturbance_bound <= d_bar_max + 1e-6).all() and (e.disturbance_bound >= 0).all()
         assert not np.allclose(e.action, e.applied_action)
         assert e.termination in ("collision", "success", "timeout")
+        # d_bar ~ U(0, d_bar_max) is drawn every step (Algorithm 1), not once per episode
+        fraction = e.disturbance_bound[:, 0] / d_bar_max[0]  # (T,)
+        assert len(np.unique(fraction)) > 0.9 * e.length
+        assert abs(fraction.mean() - 0.5) < 0.5 / np.sqrt(3 * e.length) * 4  # within 4 standard errors of U(0,1)
     assert [e.index for e in episodes] == [0, 1, 2]
 
 

@@ -47,7 +47,7 @@ def test_mujoco_sensors_and_contacts_agree_with_the_model():
     rng = np.random.default_rng(0)
     for name in ("quadrotor", "unicycle"):
         system = make_system(name)
-        from pipelines.evaluate import default_test_scene
+        from safegil_data.scenes import default_test_scene
 
         scene = load_scene(default_test_scene(name))
         world = MujocoScene(scene, system)

@@ -10,9 +10,31 @@ from safegil_data.registry import make_system
 def test_the_env_passes_gymnasiums_checker():
     from gymnasium.utils.env_checker import check_env
 
-    env = gym.make("safegil/Quadrotor-v0").unwrapped
+    env = gym.make("safegil/Quadrotor-v0", render_mode="rgb_array").unwrapped
     check_env(env)
     assert env.render().shape == (96, 96, 3) and env.observation_space["agent_pos"].shape == (10,)
+    assert gym.make("safegil/Quadrotor-v0").unwrapped.render_mode is None  # gymnasium's default
+    box = env.observation_space["agent_pos"]
+    assert (box.low[:8] == 0).all() and (box.high[:8] == 4.0).all() and np.isinf(box.high[8:]).all()
+
+
+def test_reset_with_a_seed_reseeds_the_sensor_noise():
+    env = gym.make("safegil/Quadrotor-v0", dynamics="mujoco")
+    first, _ = env.reset(seed=0)
+    again, _ = env.reset(seed=0)
+    other, _ = env.reset(seed=1)
+    assert np.array_equal(first["agent_pos"], again["agent_pos"])
+    assert not np.array_equal(first["agent_pos"], other["agent_pos"])
+
+
+def test_gym_make_with_the_module_prefix_needs_no_prior_import():
+    import subprocess
+    import sys
+
+    code = ("import gymnasium as gym; env = gym.make('safegil_data.gym_env:safegil/Unicycle-v0'); "
+            "print(env.reset(seed=0)[0]['agent_pos'].shape)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "(58,)"
 
 
 def test_env_episodes_match_safegil_rollouts():

@@ -63,7 +63,10 @@ def test_chunked_solve_equals_one_chunk(four_cylinders):
     whole = MPPIAdversary(car, SMALL).solve(x0, scenes, 0.5,
                                             generator=[torch.Generator().manual_seed(3 + i) for i in range(10)])
     torch.testing.assert_close(chunked.sequence, whole.sequence)
-    assert one.sequence.shape == (10, 12, 1)
+    # the noise one generator draws is exactly what solve() uses with that generator
+    single = MPPIAdversary(car, SMALL).solve(x0, scenes, 0.5, generator=torch.Generator().manual_seed(3))
+    torch.testing.assert_close(one.sequence, single.sequence, rtol=0, atol=0)
+    assert not torch.equal(one.sequence, whole.sequence)  # per-state generators draw other noise
 
 
 def test_same_seed_same_disturbance_other_seed_differs(four_cylinders):
@@ -125,7 +128,29 @@ def test_higher_value_sequences_get_more_weight():
     cold = MPPIAdversary(line, MPPIConfig(64, 5, 64, temperature=1e-4)).solve(
         x0, scenes, 0.0, generator=torch.Generator().manual_seed(0))
     assert cold.first_action[0, 0] > hot.first_action[0, 0]
-    assert cold.best_value[0] >= hot.best_value[0]
+    assert (cold.sequence - hot.sequence).abs().max() > 0.05  # the temperature changes the weighted sequence
+
+
+def test_only_the_top_k_samples_shape_the_result():
+    """N = 8, K = 2 on the wall line: samples 0 and 1 move away from the wall (the highest J), the rest toward it.
+    A hot temperature weighs every sample it averages almost alike, so with K = N the others would count; with
+    K = 2, pushing them even faster changes nothing, while changing a top sample does."""
+    line = WallLine()
+    scenes = SceneBatch.from_scenes([Scene(())])
+    x0 = torch.tensor([[1.0]])
+    adversary = MPPIAdversary(line, MPPIConfig(8, 3, 2, temperature=10.0))
+    noise = torch.full((1, 8, 3, 1), -0.6)  # w = 1 + 2 * noise: -0.2 m/s, toward the wall
+    noise[0, :2] = torch.tensor([-0.1, -0.2])[:, None, None]  # w = 0.8 and 0.6 m/s: away from it, J = x0
+    base = adversary.solve_with_noise(x0, scenes, 0.0, noise)
+    faster = noise.clone()
+    faster[0, 2:] = -0.9  # w = -0.8 m/s
+    assert torch.equal(adversary.solve_with_noise(x0, scenes, 0.0, faster).sequence, base.sequence)
+    other_top = noise.clone()
+    other_top[0, 1] = -0.05
+    assert not torch.equal(adversary.solve_with_noise(x0, scenes, 0.0, other_top).sequence, base.sequence)
+    every = MPPIAdversary(line, MPPIConfig(8, 3, 8, temperature=10.0))  # the control: K = N sees the change
+    assert not torch.equal(every.solve_with_noise(x0, scenes, 0.0, faster).sequence,
+                           every.solve_with_noise(x0, scenes, 0.0, noise).sequence)
 
 
 def test_warm_start_shifts_the_sampling_mean(four_cylinders):

@@ -126,6 +126,8 @@ class PlanarQuadrotor(TaskSystem):
         starts[:, 2] = self.start_speed_m_s
         return starts
 
+    goal_is_a_point = False  # success is passing the x mark, at any y
+
     def suite_starts(self, scene: Scene, count: int, rng: np.random.Generator) -> np.ndarray:
         """Training-distribution starts: in a random scene an equally spaced start can lie inside a cylinder."""
         return np.stack([self.sample_start(rng, scene) for _ in range(count)])

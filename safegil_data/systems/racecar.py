@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import torch
@@ -42,6 +43,8 @@ def lidar_angles(full: bool = False) -> torch.Tensor:
 @dataclass(frozen=True)
 class PurePursuitConfig:
     """The expert: steer toward the centerline point ``lookahead_m`` ahead of the nearest waypoint."""
+
+    description: ClassVar[str] = "pure pursuit on the track's centerline"  # for the dataset card
 
     lookahead_m: float = 2.0
     speed_max_m_s: float = 9.0  # on straights

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from abc import abstractmethod
 from dataclasses import asdict, dataclass, field
+from typing import ClassVar
 
 import numpy as np
 import torch
@@ -29,6 +30,8 @@ class TaskBatch:
 @dataclass(frozen=True)
 class ExpertConfig:
     """The privileged sampling-based MPC expert (MPPI minimizing the system's task cost)."""
+
+    description: ClassVar[str] = "sampling-based MPC"  # for the dataset card
 
     num_samples: int = 256  # sampled control sequences per state
     horizon: int = 20  # steps
@@ -67,6 +70,7 @@ class TaskSystem(System):
     safety_filter_horizon = 15  # steps the predictive safety filter looks ahead
     primary_metric = "success_rate"  # what "best" means in reports (the paper's headline number for the task)
     scene_suites = True  # unseen scenes can be drawn from sample_scene (a track-bound system varies its track)
+    goal_is_a_point = True  # success is reaching goal_of(scene); False: crossing a line through it (any y counts)
 
     def make_expert(self, config, device: torch.device | str = "cpu"):
         """The privileged expert for ``config`` (default: sampling-based MPC on ``expert_cost``)."""

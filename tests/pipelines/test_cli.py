@@ -28,7 +28,8 @@ def test_verify_writes_report_figure_and_recording(verified):
     out, result = verified
     report = json.loads((out / "verify.json").read_text())
     assert report["n_states"] == 300
-    assert 0 <= report["mse"] <= 1.0 and 0 <= report["agreement"] <= 1
+    # measured on this small grid (25^3, 300 states, N = 100): MSE 0.153, agreement 84.7 %; about 2x margin
+    assert report["mse"] <= 0.3 and report["agreement"] >= 0.7
     assert report["settings"]["mppi"]["num_samples"] == 100 and report["settings"]["hj"]["grid_shape"] == [25] * 3
     assert set(report["timings_s"]) >= {"hj_solve_s", "mppi_s", "total_s"}
     assert (out / "verify_slice.png").stat().st_size > 10_000

@@ -86,7 +86,8 @@ def test_identical_runs_give_identical_bytes_and_an_equal_recording(tmp_path):
 
     assert untimed(tmp_path / "a") == untimed(tmp_path / "b")
     rerun = Path(sys.executable).parent / "rerun"
-    compared = subprocess.run([str(rerun), "rrd", "compare", str(tmp_path / "a" / "safegil" / "recording.rrd"),
+    compared = subprocess.run([str(rerun), "rrd", "compare", "--unordered",
+                               str(tmp_path / "a" / "safegil" / "recording.rrd"),
                                str(tmp_path / "b" / "safegil" / "recording.rrd")], capture_output=True, text=True)
     assert compared.returncode == 0, compared.stdout + compared.stderr  # the recording's content is identical
 

@@ -85,7 +85,14 @@ def test_eval_with_mujoco_scene_and_safety_filter(trained):
                     "--out", trained / "filtered")
     assert result.exit_code == 0, result.output
     metrics = json.loads((trained / "filtered" / "metrics.json").read_text())
-    assert 0 <= metrics["safety_filter_override_rate"] <= 1 and metrics["config"]["dynamics"] == "mujoco"
+    assert metrics["config"]["dynamics"] == "mujoco"
+    result = invoke("eval", "--policy", trained / "train" / "seed_0", "--system", "quadrotor", "--starts", "3",
+                    "--max-steps", "40", "--dynamics", "mujoco", "--no-record", "--out", trained / "plain")
+    assert result.exit_code == 0, result.output
+    plain = json.loads((trained / "plain" / "metrics.json").read_text())
+    # a 60-step policy collides in the plain runs; the filter steps in and prevents some of it
+    assert plain["collision_rate"] > 0 and metrics["safety_filter_override_rate"] > 0.05
+    assert metrics["collision_rate"] < plain["collision_rate"]
 
 
 def test_bad_eval_inputs(trained, tmp_path):
