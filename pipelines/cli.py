@@ -1,7 +1,13 @@
-"""The `safegil` console script: one typer command per stage, each a thin adapter over `pipelines.<stage>.run`."""
+"""The `safegil` console script: one typer command per stage, each a thin adapter over `pipelines.<stage>.run`.
+
+Stage modules import torch, lerobot or JAX, which take seconds; the console script imports only the stage it
+runs, so `safegil --help`, `--version` and `safegil report ...` start at once. ``app`` (for tests and embedding)
+is the whole application with every stage loaded.
+"""
 
 from __future__ import annotations
 
+import importlib
 import os
 import sys
 
@@ -14,7 +20,27 @@ try:  # typer >= 0.24 carries its own click; its usage errors are raised from th
 except ImportError:  # pragma: no cover - older typer on the system click
     from click import exceptions as click_errors  # noqa: E402
 
-from pipelines import bench, collect, evaluate, inspect, push, report, train, verify, view  # noqa: E402
+HELP = "MPC-SafeGIL: safety-guided demonstrations for imitation learning, as LeRobot datasets."
+# name -> (module, attribute: a command function or a typer sub-app, the one-line help shown in `safegil --help`)
+STAGES = {
+    "collect": ("pipelines.collect", "collect_command",
+                "Collect demonstrations (paper Algorithm 1) into a LeRobot dataset: the expert's label is `action`."),
+    "inspect": ("pipelines.inspect", "inspect_command",
+                "Histogram of l(x), frames within 0.2 m, negative forward velocity, terminations: a PNG and a JSON."),
+    "train": ("pipelines.train", "train_command",
+              "Behavior cloning of the expert's labels with lerobot's training loop (the safegil_mlp plugin)."),
+    "eval": ("pipelines.evaluate", "eval_command",
+             "Closed-loop rollouts from N starts per scene: success, collision and timeout rates, margins, distance."),
+    "report": ("pipelines.report", "report_command",
+               "Markdown table (mean ± std over seeds, best seed) and plots of collision and success rates."),
+    "push": ("pipelines.push", "push_command",
+             "Publish a dataset to the Hugging Face hub with safegil's dataset card (needs HF_HUB_OFFLINE=0 and a "
+             "token)."),
+    "verify": ("pipelines.verify", "cli", "Check the MPPI disturbance against HJ reachability."),
+    "bench": ("pipelines.bench", "cli", "Throughput benchmarks."),
+    "view": ("pipelines.view", "view_command",
+             "Open an artifact's Rerun recordings (.rrd) in the viewer, or print the command without a display."),
+}
 
 
 def _version(value: bool) -> None:
@@ -25,32 +51,53 @@ def _version(value: bool) -> None:
         raise typer.Exit()
 
 
-app = typer.Typer(no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False,
-                  context_settings={"help_option_names": ["-h", "--help"]},
-                  help="MPC-SafeGIL: safety-guided demonstrations for imitation learning, as LeRobot datasets.")
+def build_app(load: set[str] | None = None) -> typer.Typer:
+    """The CLI with the stages in ``load`` imported (None: all); the others are listed by name and help only."""
+    app = typer.Typer(no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False,
+                      context_settings={"help_option_names": ["-h", "--help"]}, help=HELP)
+
+    @app.callback()
+    def _root(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                           help="Print the version and exit.")) -> None:
+        """MPC-SafeGIL: safety-guided demonstrations for imitation learning, as LeRobot datasets."""
+
+    for name, (module, attribute, short) in STAGES.items():
+        if load is None or name in load:
+            target = getattr(importlib.import_module(module), attribute)
+            if isinstance(target, typer.Typer):
+                app.add_typer(target, name=name, help=short)
+            else:
+                app.command(name, help=target.__doc__ or short, short_help=short)(target)
+        else:
+            app.command(name, help=short, short_help=short, add_help_option=False,
+                        context_settings={"ignore_unknown_options": True, "allow_extra_args": True})(_unloaded)
+    return app
 
 
-@app.callback()
-def _root(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
-                                       help="Print the version and exit.")) -> None:
-    """MPC-SafeGIL: safety-guided demonstrations for imitation learning, as LeRobot datasets."""
+def _unloaded() -> None:  # pragma: no cover - main() loads the stage it runs
+    raise typer.Exit(1)
 
 
-app.command("collect")(collect.collect_command)
-app.command("inspect")(inspect.inspect_command)
-app.command("train")(train.train_command)
-app.command("eval")(evaluate.eval_command)
-app.command("report")(report.report_command)
-app.command("push")(push.push_command)
-app.add_typer(verify.cli, name="verify")
-app.add_typer(bench.cli, name="bench")
-app.command("view", help=view.cli_command_help)(view.view_command)
+def __getattr__(name: str):
+    if name == "app":
+        return build_app()
+    raise AttributeError(name)
+
+
+def _requested(argv: list[str]) -> set[str]:
+    """The stage named on the command line, if any (the first word that is not an option)."""
+    words = [a for a in argv if not a.startswith("-")]
+    return {words[0]} if words and words[0] in STAGES else set()
 
 
 def main() -> None:
     """The console script: typer's own usage errors become the same one-line `error: ...` (exit 2) as ours."""
+    app = build_app(_requested(sys.argv[1:]))
     try:
         code = app(standalone_mode=False)
+    except click_errors.NoArgsIsHelpError as err:  # a bare `safegil` or `safegil bench`: the help, as usual
+        typer.echo(err.ctx.get_help() if err.ctx else HELP)
+        sys.exit(0)
     except click_errors.UsageError as err:
         hint = f" (see: safegil {err.ctx.command_path.partition(' ')[2]} --help)".replace("  ", " ") if err.ctx else ""
         typer.echo(f"error: {err.format_message()}{hint}", err=True)
@@ -58,7 +105,10 @@ def main() -> None:
     except click_errors.ClickException as err:
         typer.echo(f"error: {err.format_message()}", err=True)
         sys.exit(err.exit_code)
-    except (click_errors.Abort, KeyboardInterrupt):
+    except (typer.Abort, KeyboardInterrupt):
         typer.echo("interrupted: nothing was written", err=True)
         sys.exit(130)
+    except BrokenPipeError:  # `safegil --help | head`: the reader left; nothing to report
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        sys.exit(0)
     sys.exit(code if isinstance(code, int) else 0)

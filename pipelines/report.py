@@ -177,7 +177,7 @@ def report_command(
     out: Annotated[Path, typer.Option("--out", help="Output directory (report.md, report.json, report.png).")],
     overwrite: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
 ) -> None:
-    """Markdown table (mean ± std over seeds) and plots of collision and success rate vs demonstrations."""
+    """Markdown table (mean ± std over seeds, best seed) and plots of collision and success rates."""
     path = run(ReportConfig(runs=runs, out_dir=out, overwrite=overwrite))
     typer.echo((path / "report.md").read_text())
     typer.echo(f"wrote {path}/report.md, report.json, report.png")

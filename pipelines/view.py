@@ -58,13 +58,11 @@ def run(config: ViewConfig) -> Path:
     return files[0]
 
 
-cli_command_help = "Open an artifact's Rerun recordings (.rrd) in the viewer, or print the command without a display."
-
-
 @one_line_errors
 def view_command(
     paths: Annotated[list[Path], typer.Argument(help="One or more .rrd files or directories with recordings.")],
     spawn: Annotated[bool | None, typer.Option("--spawn/--no-spawn", help="Force or forbid opening the viewer.")
                      ] = None,
 ) -> None:
+    """Open an artifact's Rerun recordings (.rrd) in the viewer, or print the command without a display."""
     run(ViewConfig(paths=tuple(paths), spawn=spawn))

@@ -100,3 +100,27 @@ def test_every_command_has_help():
     for args in (["--help"], ["verify", "dubins", "--help"], ["bench", "mppi", "--help"], ["view", "--help"]):
         result = invoke(*args)
         assert result.exit_code == 0 and "Usage" in result.output
+
+
+def test_the_listing_help_is_each_commands_own_first_line():
+    import importlib
+
+    import typer
+
+    from pipelines.cli import STAGES
+
+    for name, (module, attribute, short) in STAGES.items():
+        target = getattr(importlib.import_module(module), attribute)
+        own = target.info.help if isinstance(target, typer.Typer) else target.__doc__.strip().splitlines()[0]
+        assert " ".join(own.split()) == short, name
+
+
+def test_the_console_script_lists_commands_without_importing_torch():
+    import subprocess
+    import sys
+
+    code = ("import sys; from pipelines.cli import build_app; from typer.testing import CliRunner; "
+            "r = CliRunner().invoke(build_app(set()), ['--help']); "
+            "print(r.exit_code, 'collect' in r.output, 'torch' in sys.modules, 'lerobot' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["0", "True", "False", "False"]
