@@ -16,7 +16,7 @@ EPISODES ?= 40
 SEED ?= 0
 
 
-.PHONY: help setup test demo reproduce-quadrotor reproduce-racing lint verify bench bench-collect bench-write bench-train collect inspect clean
+.PHONY: help setup test demo reproduce-quadrotor reproduce-racing race-filter lint verify bench bench-collect bench-write bench-train collect inspect clean
 
 help:
 	@echo "make demo          the whole pipeline on the embedded default, small and fast (installs first)"
@@ -77,25 +77,27 @@ SUITE_STARTS ?= 20
 SCENE_SEED ?= 0
 METHODS := none mpc-safegil gaussian uniform
 
-reproduce-quadrotor: export OMP_NUM_THREADS := 1
-reproduce-quadrotor: setup
-	@start=$$(date +%s); \
-	for m in $(METHODS) expert; do \
-	  if [ $$m = expert ]; then p=expert; else \
-	    $(BIN)/safegil collect --system quadrotor --method $$m --episodes 80 --seed $(SEED) --out $(REPRO)/data/$$m \
-	      --overwrite --no-record && \
-	    $(BIN)/safegil train --dataset $(REPRO)/data/$$m --out $(REPRO)/train/$$m --seeds $(REPRO_SEEDS) \
-	      --steps $(REPRO_STEPS) --overwrite || exit 1; \
-	    p=$(REPRO)/train/$$m; fi; \
-	  for d in model mujoco; do \
-	    $(BIN)/safegil eval --policy $$p --system quadrotor --starts 100 --dynamics $$d --out $(REPRO)/runs/$$d/$$m \
-	      --overwrite --no-record || exit 1; \
-	  done; \
-	  $(BIN)/safegil eval --policy $$p --system quadrotor --scenes $(SUITE_SCENES) --scene-seed $(SCENE_SEED) \
-	    --starts $(SUITE_STARTS) --out $(REPRO)/runs/suite/$$m --overwrite --no-record || exit 1; \
+# One target per method (quad-none, quad-mpc-safegil, ..., quad-expert): `make -j2 reproduce-quadrotor` runs two
+# at a time. Every run writes only its own directories, and the result does not depend on the order.
+QUAD_RUNS := $(METHODS:%=quad-%) quad-expert
+
+reproduce-quadrotor: $(QUAD_RUNS)
+	$(BIN)/safegil report --runs $(REPRO)/runs --out $(REPRO)/report --overwrite
+
+quad-%: export OMP_NUM_THREADS := 1
+quad-%: setup
+	@if [ $* = expert ]; then p=expert; else \
+	  $(BIN)/safegil collect --system quadrotor --method $* --episodes 80 --seed $(SEED) --out $(REPRO)/data/$* \
+	    --overwrite --no-record && \
+	  $(BIN)/safegil train --dataset $(REPRO)/data/$* --out $(REPRO)/train/$* --seeds $(REPRO_SEEDS) \
+	    --steps $(REPRO_STEPS) --overwrite || exit 1; \
+	  p=$(REPRO)/train/$*; fi; \
+	for d in model mujoco; do \
+	  $(BIN)/safegil eval --policy $$p --system quadrotor --starts 100 --dynamics $$d --out $(REPRO)/runs/$$d/$* \
+	    --overwrite --no-record || exit 1; \
 	done; \
-	$(BIN)/safegil report --runs $(REPRO)/runs --out $(REPRO)/report --overwrite && \
-	echo "reproduce-quadrotor: $$(( $$(date +%s) - start )) s wall"
+	$(BIN)/safegil eval --policy $$p --system quadrotor --scenes $(SUITE_SCENES) --scene-seed $(SCENE_SEED) \
+	  --starts $(SUITE_STARTS) --out $(REPRO)/runs/suite/$* --overwrite --no-record
 
 # The F1TENTH racing study (Sec. IV-C): five methods, 10 training seeds, on the shipped training track (two laps
 # from 100 random starts), the unseen test track (one lap), with and without the predictive safety filter (H = 50
@@ -116,34 +118,40 @@ SUITE_TRACKS := --track $(TEST_TRACK) --track $(TRACKS)/triangle_centerline.csv 
 #   make reproduce-racing RACE_REAL_TRACK=../shared/data/f1tenth_racetracks/Spielberg/Spielberg_centerline.csv
 RACE_REAL_TRACK ?=
 
-reproduce-racing: export OMP_NUM_THREADS := 1
-reproduce-racing: setup
-	@start=$$(date +%s); \
-	for m in $(RACE_METHODS) expert; do \
-	  if [ $$m = expert ]; then p=expert; else \
-	    if [ $$m = dagger ]; then n=$$(( $(RACE_EPISODES) / $(RACE_ROUNDS) )); else n=$(RACE_EPISODES); fi; \
-	    $(BIN)/safegil collect --system racecar --method $$m --episodes $$n --rounds $(RACE_ROUNDS) \
-	      --dagger-steps $(RACE_STEPS) --dagger-hidden $(RACE_HIDDEN) --seed $(SEED) --out $(RACE)/data/$$m --overwrite && \
-	    $(BIN)/safegil train --dataset $(RACE)/data/$$m --out $(RACE)/train/$$m --seeds $(RACE_SEEDS) \
-	      --steps $(RACE_STEPS) --hidden $(RACE_HIDDEN) --overwrite || exit 1; \
-	    p=$(RACE)/train/$$m; fi; \
-	  $(BIN)/safegil eval --policy $$p --system racecar --starts $(RACE_STARTS) \
-	    --out $(RACE)/runs/train_track/$$m --overwrite --no-record && \
-	  $(BIN)/safegil eval --policy $$p --system racecar --track $(TEST_TRACK) --laps 1 \
-	    --starts $(RACE_STARTS) --out $(RACE)/runs/test_track/$$m --overwrite --no-record && \
-	  $(BIN)/safegil eval --policy $$p --system racecar $(SUITE_TRACKS) --laps 1 \
-	    --starts $(RACE_STARTS) --out $(RACE)/runs/suite/$$m --overwrite --no-record || exit 1; \
-	  if [ -n "$(RACE_REAL_TRACK)" ]; then \
-	    $(BIN)/safegil eval --policy $$p --system racecar --track $(RACE_REAL_TRACK) --laps 1 \
-	      --starts 50 --out $(RACE)/runs/real_track/$$m --overwrite --no-record || exit 1; fi; \
-	done; \
+# One target per method (race-none, ..., race-dagger, race-expert) and the safety-filter runs (race-filter, after
+# race-none and race-mpc-safegil): `make -j2 reproduce-racing` runs two at a time.
+RACE_RUNS := $(RACE_METHODS:%=race-%) race-expert race-filter
+
+reproduce-racing: $(RACE_RUNS)
+	$(BIN)/safegil report --runs $(RACE)/runs --out $(RACE)/report --overwrite
+
+race-filter: race-none race-mpc-safegil
+race-filter: export OMP_NUM_THREADS := 1
+race-filter: setup
 	for m in none mpc-safegil; do \
 	  $(BIN)/safegil eval --policy $(RACE)/train/$$m --system racecar --track $(TEST_TRACK) --laps 1 \
 	    --starts $(RACE_STARTS) --safety-filter --filter-every 10 --out $(RACE)/runs/test_track_filter/$$m \
 	    --overwrite --no-record || exit 1; \
-	done; \
-	$(BIN)/safegil report --runs $(RACE)/runs --out $(RACE)/report --overwrite && \
-	echo "reproduce-racing: $$(( $$(date +%s) - start )) s wall"
+	done
+
+race-%: export OMP_NUM_THREADS := 1
+race-%: setup
+	@if [ $* = expert ]; then p=expert; else \
+	  if [ $* = dagger ]; then n=$$(( $(RACE_EPISODES) / $(RACE_ROUNDS) )); else n=$(RACE_EPISODES); fi; \
+	  $(BIN)/safegil collect --system racecar --method $* --episodes $$n --rounds $(RACE_ROUNDS) \
+	    --dagger-steps $(RACE_STEPS) --dagger-hidden $(RACE_HIDDEN) --seed $(SEED) --out $(RACE)/data/$* --overwrite && \
+	  $(BIN)/safegil train --dataset $(RACE)/data/$* --out $(RACE)/train/$* --seeds $(RACE_SEEDS) \
+	    --steps $(RACE_STEPS) --hidden $(RACE_HIDDEN) --overwrite || exit 1; \
+	  p=$(RACE)/train/$*; fi; \
+	$(BIN)/safegil eval --policy $$p --system racecar --starts $(RACE_STARTS) \
+	  --out $(RACE)/runs/train_track/$* --overwrite --no-record && \
+	$(BIN)/safegil eval --policy $$p --system racecar --track $(TEST_TRACK) --laps 1 \
+	  --starts $(RACE_STARTS) --out $(RACE)/runs/test_track/$* --overwrite --no-record && \
+	$(BIN)/safegil eval --policy $$p --system racecar $(SUITE_TRACKS) --laps 1 \
+	  --starts $(RACE_STARTS) --out $(RACE)/runs/suite/$* --overwrite --no-record || exit 1; \
+	if [ -n "$(RACE_REAL_TRACK)" ]; then \
+	  $(BIN)/safegil eval --policy $$p --system racecar --track $(RACE_REAL_TRACK) --laps 1 \
+	    --starts 50 --out $(RACE)/runs/real_track/$* --overwrite --no-record; fi
 
 verify: setup
 	$(BIN)/safegil verify dubins --out $(OUT)/verify --device $(DEVICE) --overwrite
