@@ -20,8 +20,10 @@ from safegil_data.collection import CollectionConfig, Episode, collect, method_n
 from safegil_data.dagger import DaggerConfig, run_dagger
 from safegil_data.dataset import DatasetWriter
 from safegil_data.errors import SafegilError, check_repo_id
+from safegil_data.methods import method_info
 from safegil_data.outputs import check_not_overlapping, locked_area, staged_output, write_json
 from safegil_data.progress import collection_progress
+from safegil_data.registry import system_names
 from safegil_data.systems.task import TaskSystem
 
 SAFEGIL_DIR = "safegil"  # inside the dataset root: resolved config, recording, collection summary
@@ -51,7 +53,7 @@ class CollectConfig:
 def run(config: CollectConfig) -> Path:
     resolved = config.collection.resolved()
     system: TaskSystem = config.collection.make_system()
-    on_policy = config.collection.method == "dagger"
+    on_policy = method_info(config.collection.method).on_policy
     summary = {"terminations": {"collision": 0, "success": 0, "timeout": 0}, "frames": 0, "episodes": 0}
     with staged_output(config.out_dir, overwrite=config.overwrite, create=False,
                        inputs=[config.collection.scene, config.collection.track]) as root:
@@ -152,7 +154,7 @@ def _record(recorder, system: TaskSystem, episode: Episode) -> None:
 
 @one_line_errors
 def collect_command(
-    system: Annotated[str, typer.Option(help="System: quadrotor, unicycle or racecar.")],
+    system: Annotated[str, typer.Option(help=f"System: {', '.join(system_names(tasks_only=True))}.")],
     method: Annotated[str, typer.Option(help=f"Method: {', '.join(method_names())}.")],
     episodes: Annotated[int, typer.Option(help="Number of demonstrations (DAgger: per round).")],
     out: Annotated[Path, typer.Option("--out", help="Dataset root to create (LeRobot v3.0).")],

@@ -25,7 +25,7 @@ from safegil_data.figures import plot_rollouts
 from safegil_data.outputs import check_not_overlapping, staged_output, to_jsonable, write_json
 from safegil_data.progress import progress_bar
 from safegil_data.provenance import checkpoint_provenance
-from safegil_data.registry import make_track_aware_system
+from safegil_data.registry import make_track_aware_system, system_names
 from safegil_data.scenes import SceneBatch, default_test_scene, load_scene, save_scene, validate_task_scene
 from safegil_data.suites import suite_cases
 from safegil_data.systems.task import TaskSystem
@@ -87,8 +87,8 @@ class EvalConfig:
         system = make_track_aware_system(self.system, track=track or (self.tracks[0] if self.tracks else None),
                                          laps=self.laps)
         if not isinstance(system, TaskSystem):
-            raise SafegilError(f"system {self.system!r} has no task to evaluate; choose one of: quadrotor, "
-                               "racecar, unicycle")
+            raise SafegilError(f"system {self.system!r} has no task to evaluate; choose one of: "
+                               f"{', '.join(system_names(tasks_only=True))}")
         return system
 
 
@@ -280,7 +280,7 @@ def _record(path: Path, cases: list[EvalCase], results: list, recording: str) ->
 @one_line_errors
 def eval_command(
     policy: Annotated[str, typer.Option(help="Checkpoint (pretrained_model dir or `safegil train` output) or expert.")],
-    system: Annotated[str, typer.Option(help="quadrotor, unicycle or racecar.")],
+    system: Annotated[str, typer.Option(help=f"System: {', '.join(system_names(tasks_only=True))}.")],
     out: Annotated[Path, typer.Option("--out", help="Output directory (metrics.json, rollouts.png, eval.rrd).")],
     scene: Annotated[list[Path] | None, typer.Option(help="Test scene JSON (repeatable); default: the shipped "
                                                           "test scene.")] = None,

@@ -42,6 +42,7 @@ class InspectConfig:
 
 def _load(root: Path) -> dict:
     from safegil_data.dataset import read_episode_metadata, read_frames
+    from safegil_data.registry import system_class, system_names
 
     if not (root / "meta" / "info.json").is_file():
         raise SafegilError(f"{str(root)!r} is not a LeRobot dataset (no meta/info.json)")
@@ -51,7 +52,10 @@ def _load(root: Path) -> dict:
     frames = read_frames(root)
     episodes = read_episode_metadata(root)
     state_names = info["features"]["observation.environment_state"]["names"]
-    forward = next((i for i, n in enumerate(state_names) if n in ("vx_m_s", "v_m_s", "speed_m_s")), None)
+    system_name = config.get("config", {}).get("system")
+    forward_name = getattr(system_class(system_name), "forward_speed_state", None) \
+        if system_name in system_names() else None
+    forward = state_names.index(forward_name) if forward_name in state_names else None
     state = np.stack(frames["observation.environment_state"].to_numpy())  # (F, nx)
     return {"root": root, "name": root.name, "config": config, "info": info, "episodes": episodes,
             "margin": frames["safety_margin"].to_numpy().astype(np.float64), "state": state,

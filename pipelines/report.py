@@ -13,12 +13,18 @@ import typer
 
 from pipelines._cli import one_line_errors
 from safegil_data.errors import SafegilError
+from safegil_data.methods import method_info
 from safegil_data.outputs import check_not_overlapping, staged_output, write_json
 
 METRICS = ("success_rate", "collision_rate", "timeout_rate", "mean_min_margin_m", "mean_distance_m")
-ORDER = {"expert": 0, "none": 1, "mpc-safegil": 2, "gaussian": 3, "uniform": 4, "dagger": 5}
-LABEL = {"none": "BC", "mpc-safegil": "MPC-SafeGIL", "gaussian": "Gaussian", "uniform": "Uniform",
-         "dagger": "DAgger", "expert": "expert"}
+
+
+def _label(method: str) -> str:
+    return method_info(method).label
+
+
+def _order(method: str) -> int:
+    return method_info(method).order
 
 
 @dataclass(frozen=True)
@@ -88,7 +94,7 @@ def aggregate(rows: list[dict]) -> list[dict]:
             row[k] = {"mean": float(values.mean()), "std": float(values.std(ddof=0))}
         out.append(row)
     return sorted(out, key=lambda r: (r["system"], r["evaluation"], r["dynamics"], r["safety_filter"],
-                                      r["demonstrations"] or 0, ORDER.get(r["method"], 9)))
+                                      r["demonstrations"] or 0, _order(r["method"])))
 
 
 def markdown(table: list[dict]) -> str:
@@ -111,7 +117,7 @@ def markdown(table: list[dict]) -> str:
     for r in table:
         flt = "yes" if r["safety_filter"] else "no"
         lines.append(f"| {r['system']} | {r['evaluation']} | {r['dynamics']} | {flt} | "
-                     f"{LABEL.get(r['method'], r['method'])} | {r['demonstrations'] or '-'} | {r['n_seeds']} | "
+                     f"{_label(r['method'])} | {r['demonstrations'] or '-'} | {r['n_seeds']} | "
                      f"{pm(r, 'success_rate')} | {pm(r, 'collision_rate')} | {pm(r, 'timeout_rate')} | "
                      f"{pm(r, 'mean_min_margin_m', pct=False)} | {r['mean_distance_m']['mean']:.1f} ± "
                      f"{r['mean_distance_m']['std']:.1f} | {best(r)} |")
@@ -129,14 +135,14 @@ def plot(path: Path, table: list[dict]) -> None:
         rows = [r for r in table if (r["system"], r["evaluation"], r["dynamics"], r["safety_filter"])
                 == (system, evaluation, dynamics, flt)]
         counts = sorted({r["demonstrations"] for r in rows if r["demonstrations"] is not None})
-        methods = sorted({r["method"] for r in rows if r["demonstrations"] is not None}, key=lambda m: ORDER.get(m, 9))
+        methods = sorted({r["method"] for r in rows if r["demonstrations"] is not None}, key=_order)
         keys = ("collision_rate", rows[0]["primary_metric"])  # racing: distance (Fig. 6-7); others: success
         for ax, key in zip(ax_row, keys, strict=True):
             title = {"collision_rate": "collision rate", "success_rate": "success rate",
                      "mean_distance_m": "distance travelled (m)"}[key]
             if len(counts) == 1:  # one data size: bars per method
                 bars = [next(r for r in rows if r["method"] == m and r["demonstrations"] is not None) for m in methods]
-                ax.bar([LABEL.get(m, m) for m in methods], [b[key]["mean"] for b in bars],
+                ax.bar([_label(m) for m in methods], [b[key]["mean"] for b in bars],
                        yerr=[b[key]["std"] for b in bars], capsize=4, color="tab:gray")
                 ax.set_xlabel(f"method ({counts[0]} demonstrations, mean ± std over seeds)")
             else:
@@ -144,11 +150,11 @@ def plot(path: Path, table: list[dict]) -> None:
                     pts = sorted((r["demonstrations"], r[key]["mean"], r[key]["std"]) for r in rows
                                  if r["method"] == method and r["demonstrations"] is not None)
                     d, m, sd = map(np.array, zip(*pts, strict=True))
-                    ax.errorbar(d, m, yerr=sd, marker="o", capsize=3, label=LABEL.get(method, method))
+                    ax.errorbar(d, m, yerr=sd, marker="o", capsize=3, label=_label(method))
                 ax.set_xlabel("demonstrations")
             for r in rows:
                 if r["demonstrations"] is None:
-                    ax.axhline(r[key]["mean"], color="r", ls="--", lw=1, label=LABEL.get(r["method"], r["method"]))
+                    ax.axhline(r[key]["mean"], color="r", ls="--", lw=1, label=_label(r["method"]))
             ax.set(title=f"{system}, {evaluation} ({dynamics}{', filter' if flt else ''}): {title}", ylabel=title)
             if key != "mean_distance_m":
                 ax.set_ylim(-0.05, 1.05)

@@ -5,20 +5,15 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from safegil_data.methods import method_info
 from safegil_data.systems.task import TaskSystem
-
-_METHODS = {
-    "none": "vanilla expert demonstrations (behavior-cloning baseline)",
-    "gaussian": "expert demonstrations with Gaussian action noise, N(0, (d_bar_max/2)^2) clipped to +-d_bar_max",
-    "uniform": "expert demonstrations with uniform action noise, U(-d_bar_max, d_bar_max)",
-    "mpc-safegil": "MPC-SafeGIL: expert demonstrations under the MPPI adversarial disturbance",
-    "dagger": "DAgger: rounds of learner rollouts (mixed with the expert) relabeled by the expert, aggregated",
-}
 
 
 def write_card(root: Path, repo_id: str, system: TaskSystem, resolved, summary: dict) -> Path:
     config = resolved.config
     t = summary["terminations"]
+    info = method_info(config.method)
+    description = info.description
     tags = list(dict.fromkeys(["LeRobot", "safegil", "mpc-safegil", "imitation-learning", "safety", system.name,
                                config.method]))  # each once: the method may be mpc-safegil itself
     front = "\n".join([
@@ -35,12 +30,12 @@ def write_card(root: Path, repo_id: str, system: TaskSystem, resolved, summary: 
     obs_names = ", ".join(system.observation_names[:3]) + ", ..."
     expert = resolved.expert.description
     how = ("the current learner drives (the expert's action is executed with probability beta**round); "
-           "`disturbance` is what the learner added to the label" if config.method == "dagger" else
+           "`disturbance` is what the learner added to the label" if info.on_policy else
            "the injector adds a disturbance; the system steps with `applied_action = clip(action + disturbance)`")
     body = f"""
 # {repo_id}
 
-{_METHODS[config.method][0].upper() + _METHODS[config.method][1:]} for the `{system.name}` system, made with safegil (an
+{description[0].upper() + description[1:]} for the `{system.name}` system, made with safegil (an
 implementation of MPC-SafeGIL, Qiu, Ciftci and Bansal: *Safety-Aware Imitation Learning via MPC-Guided
 Disturbance Injection*).
 

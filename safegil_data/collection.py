@@ -16,19 +16,20 @@ import numpy as np
 import torch
 
 from safegil_data.errors import SafegilError, check_device
-from safegil_data.injectors import injector_names, make_injector
+from safegil_data.injectors import make_injector
+from safegil_data.methods import method_info
+from safegil_data.methods import method_names as registered_methods
 from safegil_data.mppi import MPPIConfig
-from safegil_data.registry import make_track_aware_system
+from safegil_data.registry import make_track_aware_system, system_names
 from safegil_data.scenes import Scene, SceneBatch, load_scene, validate_task_scene
 from safegil_data.systems.task import ExpertConfig, TaskSystem
 
 TERMINATIONS = ("collision", "success", "timeout")
 MAX_EPISODES = 100_000  # per collection (per round for DAgger): far beyond any study, far below running out of memory
-ON_POLICY_METHODS = ("dagger",)  # rounds of learner rollouts relabeled by the expert (safegil_data.dagger)
 
 
 def method_names() -> list[str]:
-    return sorted([*injector_names(), *ON_POLICY_METHODS])
+    return registered_methods()
 
 
 @dataclass(frozen=True)
@@ -50,8 +51,8 @@ class CollectionConfig:
     def __post_init__(self) -> None:
         system = self.make_system()  # validates the name (and that only the racecar gets a track)
         if not isinstance(system, TaskSystem):
-            raise SafegilError(f"system {self.system!r} has no task to demonstrate; choose one of: quadrotor, "
-                               "racecar, unicycle")
+            raise SafegilError(f"system {self.system!r} has no task to demonstrate; choose one of: "
+                               f"{', '.join(system_names(tasks_only=True))}")
         if self.method not in method_names():
             raise SafegilError(f"unknown method {self.method!r}; choose one of: {', '.join(method_names())}")
         if not 1 <= self.episodes <= MAX_EPISODES:
@@ -159,14 +160,14 @@ def collect(config: CollectionConfig, on_episode: Callable[[Episode], None] | No
     ``actor`` (on-policy collection, DAgger) chooses the executed action; the label stays the expert's and the
     recorded disturbance is what the actor added to it. ``first_index`` numbers the episodes from there.
     """
-    if config.method in ON_POLICY_METHODS and actor is None:
+    if method_info(config.method).on_policy and actor is None:
         raise SafegilError(f"method {config.method!r} rolls out a learner: run it through safegil_data.dagger")
     resolved = config.resolved()
     system: TaskSystem = config.make_system()
     fixed_scene = load_scene(config.scene) if config.scene is not None else None
     device = torch.device(config.device)
     d_bar_max = resolved.d_bar_max_fraction * system.u_half_range  # (nu,)
-    options = {"mppi": resolved.adversary, "compile": config.compile} if config.method == "mpc-safegil" else {}
+    options = {"mppi": resolved.adversary, "compile": config.compile}  # used by injectors that take the adversary
     injector = make_injector("none" if actor is not None else config.method, system, d_bar_max, device, **options)
     expert = system.make_expert(resolved.expert, device)
     seeds = episode_seeds(config.seed, config.episodes)

@@ -17,6 +17,10 @@ import torch
 
 from safegil_data.collection import CollectionConfig, Episode, collect
 from safegil_data.errors import SafegilError
+from safegil_data.methods import MethodInfo, register_method
+
+register_method(MethodInfo("dagger", "DAgger", "DAgger: rounds of learner rollouts (mixed with the expert) "
+                           "relabeled by the expert, aggregated", order=5, on_policy=True))
 
 
 @dataclass(frozen=True)

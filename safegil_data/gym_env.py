@@ -20,10 +20,20 @@ from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_STATE
 
-from safegil_data.registry import make_system
+from safegil_data.registry import make_system, system_class, system_names
 from safegil_data.scenes import SceneBatch, default_test_scene, load_scene
 
-TASKS = {"Quadrotor-v0": "quadrotor", "Unicycle-v0": "unicycle"}
+
+def _tasks() -> dict[str, str]:
+    """Gym ids of the registered systems that navigate a scene and ship a test scene: ``<System>-v0``."""
+    tasks = {}
+    for name in system_names(tasks_only=True):
+        if system_class(name).scene_suites and default_test_scene(name).is_file():
+            tasks[f"{name.capitalize()}-v0"] = name
+    return tasks
+
+
+TASKS = _tasks()
 RENDER_PIXELS = 96
 
 

@@ -12,6 +12,7 @@ from collections.abc import Sequence
 import torch
 
 from safegil_data.errors import SafegilError
+from safegil_data.methods import MethodInfo, register_method
 from safegil_data.mppi import MPPIAdversary, MPPIConfig, shift_warm_start
 from safegil_data.scenes import SceneBatch
 from safegil_data.systems.base import System
@@ -19,10 +20,13 @@ from safegil_data.systems.base import System
 _INJECTORS: dict[str, type[Injector]] = {}
 
 
-def register_injector(name: str):
+def register_injector(name: str, *, label: str, description: str, order: int):
+    """Register an injector class under ``name``, with how reports and dataset cards call it."""
+
     def add(cls):
         cls.name = name
         _INJECTORS[name] = cls
+        register_method(MethodInfo(name, label, description, order))
         return cls
 
     return add
@@ -34,6 +38,7 @@ def injector_names() -> list[str]:
 
 class Injector(ABC):
     name: str
+    uses_adversary = False  # takes the MPPI adversary's options (mppi=..., compile=...)
 
     def __init__(self, system: System, d_bar_max: torch.Tensor, device: torch.device | str = "cpu") -> None:
         self.system = system
@@ -54,7 +59,8 @@ class Injector(ABC):
         return torch.stack([torch.rand(width, generator=g) for g in generators]).to(self.device)
 
 
-@register_injector("none")
+@register_injector("none", label="BC", order=1,
+                   description="vanilla expert demonstrations (behavior-cloning baseline)")
 class NoInjector(Injector):
     """Vanilla behavior-cloning data: the expert's own actions."""
 
@@ -63,7 +69,8 @@ class NoInjector(Injector):
         return zeros, zeros, state
 
 
-@register_injector("uniform")
+@register_injector("uniform", label="Uniform", order=4,
+                   description="expert demonstrations with uniform action noise, U(-d_bar_max, d_bar_max)")
 class UniformInjector(Injector):
     """d ~ U(-d_bar_max, d_bar_max) per dimension and step."""
 
@@ -73,7 +80,9 @@ class UniformInjector(Injector):
         return (2 * u - 1) * bound, bound, state
 
 
-@register_injector("gaussian")
+@register_injector("gaussian", label="Gaussian", order=3,
+                   description="expert demonstrations with Gaussian action noise, N(0, (d_bar_max/2)^2) clipped to "
+                               "+-d_bar_max")
 class GaussianInjector(Injector):
     """d ~ N(0, (d_bar_max / 2)^2) per dimension and step, clipped to +-d_bar_max."""
 
@@ -85,9 +94,12 @@ class GaussianInjector(Injector):
         return torch.maximum(torch.minimum(z * self.std_fraction * bound, bound), -bound), bound, state
 
 
-@register_injector("mpc-safegil")
+@register_injector("mpc-safegil", label="MPC-SafeGIL", order=2,
+                   description="MPC-SafeGIL: expert demonstrations under the MPPI adversarial disturbance")
 class MPCSafeGILInjector(Injector):
     """The paper's adversary: d_bar ~ U(0, d_bar_max) per step, then d* from MPPI (warm-started per episode)."""
+
+    uses_adversary = True
 
     def __init__(self, system, d_bar_max, device="cpu", *, mppi: MPPIConfig, compile: bool = False) -> None:
         super().__init__(system, d_bar_max, device)
@@ -104,6 +116,8 @@ def make_injector(name: str, system: System, d_bar_max: torch.Tensor, device="cp
     if name not in _INJECTORS:
         raise SafegilError(f"unknown method {name!r}; choose one of: {', '.join(injector_names())}")
     cls = _INJECTORS[name]
-    if cls is MPCSafeGILInjector:
-        return cls(system, d_bar_max, device, **options)
-    return cls(system, d_bar_max, device)
+    return cls(system, d_bar_max, device, **(options if cls.uses_adversary else {}))
+
+
+def injector_class(name: str) -> type[Injector] | None:
+    return _INJECTORS.get(name)

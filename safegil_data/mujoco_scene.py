@@ -76,7 +76,7 @@ class MujocoScene:
         self.data = mujoco.MjData(self.model)
         self.robot_geom = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, "robot")
         self.rays = len(system.ray_angles(torch.zeros(1, system.nx))[0])
-        self.rotates = system.name == "unicycle"  # the LiDAR turns with the robot; the Crazyflie holds its yaw
+        self.rotates = system.rays_rotate_with_body
 
     def sense(self, positions: np.ndarray, headings: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         mujoco, data = self.mujoco, self.data
@@ -122,14 +122,6 @@ def signed_by_contact(margin: torch.Tensor, contact: np.ndarray) -> torch.Tensor
 
 
 def mujoco_plant(system: TaskSystem, scene: Scene, batch: int, seed: int = 0):
-    """The MuJoCo evaluation of a system: the 6-DoF quadrotor, the racecar on a walled track, or the model's
-    dynamics in a MuJoCo scene."""
-    if system.name == "racecar":
-        from safegil_data.mujoco_track import MujocoTrackPlant
-
-        return MujocoTrackPlant(system)
-    if system.name == "quadrotor":
-        from safegil_data.mujoco_quadrotor import MujocoQuadrotorPlant
-
-        return MujocoQuadrotorPlant(system, scene, batch, seed=seed)
-    return MujocoScenePlant(system, scene)
+    """The MuJoCo evaluation of a system (its own hook: a full 6-DoF model, a walled track, or its dynamics in a
+    MuJoCo scene)."""
+    return system.mujoco_plant(scene, batch, seed=seed)

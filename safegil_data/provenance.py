@@ -16,7 +16,7 @@ def data_provenance(dataset: Path) -> dict:
     if config.is_file():
         saved = json.loads(config.read_text())
         collection = saved.get("config", {})
-        rounds = saved.get("dagger", {}).get("rounds", 1) if collection.get("method") == "dagger" else 1
+        rounds = saved.get("dagger", {}).get("rounds", 1)  # on-policy datasets record their rounds there
         episodes = collection.get("episodes")
         out.update(method=collection.get("method"), system=collection.get("system"),
                    demonstrations=None if episodes is None else episodes * rounds)

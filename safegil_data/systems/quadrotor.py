@@ -33,6 +33,8 @@ class PlanarQuadrotor(TaskSystem):
 
     name = "quadrotor"
     state_names = ("px_m", "py_m", "vx_m_s", "vy_m_s")
+    forward_speed_state = "vx_m_s"
+    rays_rotate_with_body = False  # the Crazyflie holds its yaw: its ToF rays point the same way in the world
     control_names = ("roll_rad", "pitch_rad")
     observation_names = (*(f"tof_{45 * i:03d}deg_m" for i in range(TOF_RAYS)), "vx_m_s", "vy_m_s")
     preset = Preset(
@@ -127,6 +129,12 @@ class PlanarQuadrotor(TaskSystem):
         return starts
 
     goal_is_a_point = False  # success is passing the x mark, at any y
+
+    def mujoco_plant(self, scene: Scene, batch: int, seed: int = 0):
+        """The full 6-DoF MuJoCo quadrotor (rotor thrusts, attitude and altitude loops, sensor noise)."""
+        from safegil_data.mujoco_quadrotor import MujocoQuadrotorPlant
+
+        return MujocoQuadrotorPlant(self, scene, batch, seed=seed)
 
     def suite_starts(self, scene: Scene, count: int, rng: np.random.Generator) -> np.ndarray:
         """Training-distribution starts: in a random scene an equally spaced start can lie inside a cylinder."""

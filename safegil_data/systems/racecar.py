@@ -74,6 +74,8 @@ class Racecar(TaskSystem):
 
     name = "racecar"
     state_names = ("px_m", "py_m", "theta_rad", "speed_m_s", "steering_rad", "progress_m")
+    forward_speed_state = "speed_m_s"
+    track_bound = True  # built with a track (and laps): make_track_aware_system passes --track / --laps
     control_names = ("steering_rad", "speed_m_s")
     observation_names = tuple(f"lidar_{i:03d}_m" for i in range(POLICY_BEAMS))
     preset = Preset(
@@ -86,6 +88,12 @@ class Racecar(TaskSystem):
     safety_fallback = "safest"  # the filter falls back on the MPC that maximizes the margin (Sec. IV-C)
     primary_metric = "mean_distance_m"  # racing is scored by distance travelled (paper Table II)
     scene_suites = False  # the track is the scene: unseen tracks come as --track files
+
+    def mujoco_plant(self, scene: Scene, batch: int, seed: int = 0):
+        """The car on a walled MuJoCo track with the 1080-beam mj_multiRay LiDAR."""
+        from safegil_data.mujoco_track import MujocoTrackPlant
+
+        return MujocoTrackPlant(self)
     safety_filter_horizon = 50  # steps, 0.5 s (Sec. IV-C)
     # Training starts: on the expert's line, as a demonstrator would start (a little spread so no two are the
     # same); states away from it are what the disturbances are for.

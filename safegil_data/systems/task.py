@@ -71,12 +71,21 @@ class TaskSystem(System):
     primary_metric = "success_rate"  # what "best" means in reports (the paper's headline number for the task)
     scene_suites = True  # unseen scenes can be drawn from sample_scene (a track-bound system varies its track)
     goal_is_a_point = True  # success is reaching goal_of(scene); False: crossing a line through it (any y counts)
+    rays_rotate_with_body = True  # the range sensor turns with the heading (a LiDAR on the body)
+    forward_speed_state: str | None = None  # the state feature that is the forward velocity (inspect's recoveries)
 
     def make_expert(self, config, device: torch.device | str = "cpu"):
         """The privileged expert for ``config`` (default: sampling-based MPC on ``expert_cost``)."""
         from safegil_data.expert import SamplingMPCExpert
 
         return SamplingMPCExpert(self, config, device)
+
+    def mujoco_plant(self, scene: Scene, batch: int, seed: int = 0):
+        """What ``--dynamics mujoco`` evaluates: by default this model's dynamics inside a MuJoCo scene (MuJoCo's
+        rangefinders and contacts replace the analytic rays and margin's sign)."""
+        from safegil_data.mujoco_scene import MujocoScenePlant
+
+        return MujocoScenePlant(self, scene)
 
     def outlines(self) -> list[np.ndarray]:
         """Closed polylines (P, 2) to draw with the scene (a race track's edges); none by default."""

@@ -32,6 +32,7 @@ class Unicycle(TaskSystem):
 
     name = "unicycle"
     state_names = ("px_m", "py_m", "theta_rad", "v_m_s", "omega_rad_s")
+    forward_speed_state = "v_m_s"
     control_names = ("v_m_s", "omega_rad_s")
     observation_names = (*(f"lidar_{i:02d}_m" for i in range(LIDAR_RAYS)), "goal_x_body_m", "goal_y_body_m",
                          "v_m_s", "omega_rad_s")

@@ -75,7 +75,7 @@ def test_bad_racing_inputs_are_one_line_errors(tmp_path):
     assert len(result.output.strip().splitlines()) == 1 and not (tmp_path / "o").exists()
     result = invoke("collect", "--system", "quadrotor", "--method", "none", "--episodes", "1", "--track", bad,
                     "--out", tmp_path / "q")
-    assert result.exit_code == 2 and "--track is for the racecar" in result.output
+    assert result.exit_code == 2 and "--track is for track-bound systems (racecar)" in result.output
     result = invoke("eval", "--policy", "expert", "--system", "racecar", "--scene", bad, "--out", tmp_path / "s")
     assert result.exit_code == 2 and "pass --track FILE" in result.output
     result = invoke("collect", "--system", "racecar", "--method", "dagger", "--episodes", "1", "--beta", "2",
