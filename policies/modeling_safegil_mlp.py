@@ -44,10 +44,19 @@ class SafegilMLPPolicy(PreTrainedPolicy):
             return loss, {}
         return loss.mean(), {"mse": loss.mean().item()}
 
+    def _observation(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        obs = batch[OBS_STATE]
+        width = self.config.input_features[OBS_STATE].shape[0]
+        if obs.shape[-1] != width:  # e.g. lerobot-eval of a quadrotor checkpoint in the ground robot's env
+            trained = f" (trained on system {self.config.system!r})" if self.config.system else ""
+            raise ValueError(f"this safegil_mlp checkpoint{trained} reads {width} observation values; the "
+                             f"environment gives {obs.shape[-1]}: evaluate it in its own system's env")
+        return obs
+
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, torch.Tensor], **kwargs) -> torch.Tensor:
-        return self.net(batch[OBS_STATE]).unsqueeze(1)  # (B, 1, A)
+        return self.net(self._observation(batch)).unsqueeze(1)  # (B, 1, A)
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, torch.Tensor], **kwargs) -> torch.Tensor:
-        return self.net(batch[OBS_STATE])  # (B, A), normalized; the postprocessor unnormalizes
+        return self.net(self._observation(batch))  # (B, A), normalized; the postprocessor unnormalizes

@@ -48,3 +48,11 @@ def test_bad_config_values():
         SafegilMLPConfig(activation="sigmoid")
     with pytest.raises(ValueError, match="hidden_dims"):
         SafegilMLPConfig(hidden_dims=[])
+
+
+def test_an_observation_of_another_system_is_a_clear_error():
+    import pytest
+
+    policy = make_policy()
+    with pytest.raises(ValueError, match=r"system 'quadrotor'\) reads 10 observation values; the environment gives 58"):
+        policy.select_action({"observation.state": torch.zeros(2, 58)})
