@@ -12,6 +12,14 @@ import typer
 from safegil_data.errors import SafegilError
 
 
+def int_list(flag: str, text: str) -> tuple[int, ...]:
+    """A comma-separated integer flag (``--seeds 0,1,2``), or a one-line error naming it."""
+    try:
+        return tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise SafegilError(f"{flag}={text!r} must be comma-separated integers, e.g. 0,1,2") from None
+
+
 class Terminated(KeyboardInterrupt):
     """SIGTERM (what `timeout`, schedulers and container stops send), unwound like Ctrl-C so staging is removed."""
 

@@ -14,7 +14,7 @@ from typing import Annotated
 import torch
 import typer
 
-from pipelines._cli import one_line_errors
+from pipelines._cli import int_list, one_line_errors
 from safegil_data.errors import SafegilError
 from safegil_data.mppi import MPPIAdversary, MPPIConfig
 from safegil_data.outputs import staged_output, to_jsonable, write_json
@@ -187,12 +187,8 @@ def mppi_command(
     overwrite: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
 ) -> None:
     """States solved per second (N x H sample-steps each) for the MPC-SafeGIL adversary vs pytorch_mppi."""
-    try:
-        sizes = tuple(int(b) for b in batches.split(","))
-    except ValueError:
-        raise SafegilError(f"--batches={batches!r} must be comma-separated integers, e.g. 1,64,1024") from None
-    config = BenchConfig(out_dir=out, batches=sizes, num_samples=samples, horizon=horizon, min_time_s=min_time,
-                         peer=peer, variants=tuple(v for v in variants.split(",") if v),
+    config = BenchConfig(out_dir=out, batches=int_list("--batches", batches), num_samples=samples, horizon=horizon,
+                         min_time_s=min_time, peer=peer, variants=tuple(v for v in variants.split(",") if v),
                          devices=tuple(d for d in devices.split(",") if d), overwrite=overwrite)
     path = run(config)
     report = json.loads((path / "bench_mppi.json").read_text())
@@ -373,12 +369,8 @@ def train_command(
     overwrite: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
 ) -> None:
     """Training steps/s through lerobot's loop: safegil's in-memory batches vs lerobot's per-item loading."""
-    try:
-        sizes = tuple(int(b) for b in batches.split(","))
-    except ValueError:
-        raise SafegilError(f"--batches={batches!r} must be comma-separated integers") from None
-    path = run_train(TrainBenchConfig(out_dir=out, batches=sizes, episodes=episodes, fast_steps=fast_steps,
-                                      overwrite=overwrite))
+    path = run_train(TrainBenchConfig(out_dir=out, batches=int_list("--batches", batches), episodes=episodes,
+                                      fast_steps=fast_steps, overwrite=overwrite))
     r = json.loads((path / "bench_train.json").read_text())
     typer.echo("| batch | safegil steps/s | lerobot default steps/s | speedup |\n|---:|---:|---:|---:|")
     for row in r["rows"]:

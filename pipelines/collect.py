@@ -14,12 +14,12 @@ from typing import Annotated
 import torch
 import typer
 
-from pipelines._cli import one_line_errors
+from pipelines._cli import int_list, one_line_errors
 from safegil_data.card import write_card
 from safegil_data.collection import CollectionConfig, Episode, collect, method_names
 from safegil_data.dagger import DaggerConfig, run_dagger
 from safegil_data.dataset import DatasetWriter
-from safegil_data.errors import SafegilError, check_repo_id
+from safegil_data.errors import check_repo_id
 from safegil_data.methods import method_info
 from safegil_data.outputs import check_not_overlapping, locked_area, staged_output, write_json
 from safegil_data.progress import collection_progress
@@ -189,11 +189,8 @@ def collect_command(
     collection = CollectionConfig(system=system, method=method, episodes=episodes, seed=seed, scene=scene,
                                   track=track, d_bar_max_fraction=d_bar_max, max_steps=max_steps,
                                   batch_size=batch_size, device=device, compile=compile)
-    try:
-        hidden = tuple(int(h) for h in dagger_hidden.split(","))
-    except ValueError:
-        raise SafegilError(f"--dagger-hidden={dagger_hidden!r} must be comma-separated integers") from None
-    dagger = DaggerConfig(rounds=rounds, beta=beta, train_steps=dagger_steps, hidden_dims=hidden)
+    dagger = DaggerConfig(rounds=rounds, beta=beta, train_steps=dagger_steps,
+                          hidden_dims=int_list("--dagger-hidden", dagger_hidden))
     overrides = {k: v for k, v in (("num_samples", samples), ("horizon", horizon), ("top_k", top_k),
                                    ("temperature", temperature)) if v is not None}
     if overrides:  # the preset, overridden field by field (0 is a value, and an error, not "the preset")

@@ -10,7 +10,7 @@ from typing import Annotated
 
 import typer
 
-from pipelines._cli import one_line_errors
+from pipelines._cli import int_list, one_line_errors
 from safegil_data.dataset_files import check_dataset, safegil_config
 from safegil_data.errors import SafegilError, check_device
 from safegil_data.mlp import ACTIVATIONS
@@ -137,11 +137,8 @@ def train_command(
     overwrite: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
 ) -> None:
     """Behavior cloning of the expert's labels with lerobot's training loop (the safegil_mlp plugin)."""
-    try:
-        seed_list = tuple(int(s) for s in seeds.split(",")) if seeds else (seed,)
-        dims = tuple(int(h) for h in hidden.split(","))
-    except ValueError:
-        raise SafegilError(f"--seeds={seeds!r} and --hidden={hidden!r} must be comma-separated integers") from None
+    seed_list = int_list("--seeds", seeds) if seeds else (seed,)
+    dims = int_list("--hidden", hidden)
     path = run(TrainConfig(dataset=dataset, out_dir=out, seeds=seed_list, steps=steps, batch_size=batch_size,
                            lr=lr, hidden_dims=dims, activation=activation, device=device, num_workers=num_workers,
                            fast_data=fast_data, overwrite=overwrite))
