@@ -66,5 +66,7 @@ def test_names_and_bounds(name):
 
 
 def test_unknown_system_lists_the_choices():
-    with pytest.raises(SafegilError, match="unknown system 'car'; choose one of: dubins"):
+    with pytest.raises(SafegilError, match="unknown system 'car'; choose one of: ") as err:
         make_system("car")
+    listed = str(err.value).split("choose one of: ")[1].split(", ")
+    assert listed == system_names() and {"dubins", "quadrotor", "racecar", "unicycle"} <= set(listed)
