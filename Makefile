@@ -37,7 +37,8 @@ setup: $(BIN)/safegil
 
 $(BIN)/safegil: pyproject.toml uv.lock
 	@command -v uv >/dev/null 2>&1 || python3 -m uv --version >/dev/null 2>&1 || python3 -m pip install --quiet uv
-	$(UV) sync --frozen
+	$(UV) sync --frozen --compile-bytecode  # once at install: imports then cost seconds, not tens (the
+	                                          # interpreter may be told not to write .pyc itself)
 	@touch $@
 
 test: setup
