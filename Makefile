@@ -35,10 +35,11 @@ help:
 
 setup: $(BIN)/safegil
 
+# Bytecode is compiled once at install: where PYTHONDONTWRITEBYTECODE is set, every command would otherwise
+# recompile torch and lerobot on import (tens of seconds each).
 $(BIN)/safegil: pyproject.toml uv.lock
 	@command -v uv >/dev/null 2>&1 || python3 -m uv --version >/dev/null 2>&1 || python3 -m pip install --quiet uv
-	$(UV) sync --frozen --compile-bytecode  # once at install: imports then cost seconds, not tens (the
-	                                          # interpreter may be told not to write .pyc itself)
+	$(UV) sync --frozen --compile-bytecode
 	@touch $@
 
 test: setup
