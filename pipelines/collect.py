@@ -179,7 +179,7 @@ def collect_command(
     temperature: Annotated[float | None, typer.Option(help="Adversary lambda (m); default: preset.")] = None,
     max_steps: Annotated[int | None, typer.Option(help="Episode timeout in steps; default: preset.")] = None,
     batch_size: Annotated[int, typer.Option(help="Episodes simulated side by side.")] = 128,
-    device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
+    device: Annotated[str, typer.Option(help="auto, cpu or cuda (auto: cuda when torch sees a GPU).")] = "cpu",
     compile: Annotated[bool, typer.Option(help="torch.compile the adversary's rollout (~40 s once).")] = False,
     record: Annotated[bool, typer.Option(help="Write the Rerun recording (safegil/recording.rrd).")] = True,
     repo_id: Annotated[str | None, typer.Option(help="Dataset repo id; default local/<system>_<method>.")] = None,

@@ -70,7 +70,7 @@ class EvalConfig:
         for path in self.tracks:
             if not path.is_file():
                 raise SafegilError(f"track file {str(path)!r} does not exist")
-        check_device(self.device)
+        object.__setattr__(self, "device", check_device(self.device))  # the resolved name is recorded
         check_not_overlapping(self.out_dir, self.inputs)
         system = self.make_system()  # an unknown system, or --track / --laps for one without a track, fails here
         if not system.scene_suites and (self.scenes or self.suite):
@@ -299,7 +299,7 @@ def eval_command(
                                                             "(15; racecar 50).")] = None,
     filter_every: Annotated[int, typer.Option(help="Steps between the filter's predictions.")] = 1,
     seed: Annotated[int, typer.Option(help="Seed of the expert's samples (expert and safety filter).")] = 0,
-    device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
+    device: Annotated[str, typer.Option(help="auto, cpu or cuda (auto: cuda when torch sees a GPU).")] = "cpu",
     record: Annotated[bool, typer.Option(help="Write eval.rrd.")] = True,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
 ) -> None:

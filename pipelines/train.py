@@ -58,7 +58,7 @@ class TrainConfig:
             raise SafegilError(f"seeds={','.join(map(str, self.seeds))} must be distinct integers >= 0")
         if self.num_workers < 0:
             raise SafegilError(f"num_workers={self.num_workers} must be >= 0")
-        check_device(self.device)
+        object.__setattr__(self, "device", check_device(self.device))  # the resolved name is recorded
 
 
 def dataset_identity(dataset: Path) -> tuple[str, str]:
@@ -130,7 +130,7 @@ def train_command(
     lr: Annotated[float, typer.Option(help="Adam learning rate.")] = 1e-3,
     hidden: Annotated[str, typer.Option(help="Hidden layer sizes, comma-separated.")] = "64,64,64",
     activation: Annotated[str, typer.Option(help="tanh, relu, gelu or elu.")] = "tanh",
-    device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
+    device: Annotated[str, typer.Option(help="auto, cpu or cuda (auto: cuda when torch sees a GPU).")] = "cpu",
     fast_data: Annotated[bool, typer.Option(help="State-only datasets: batches from frames in memory (the same "
                                                  "batches as lerobot's per-item loading, much faster).")] = True,
     num_workers: Annotated[int, typer.Option(help="Data-loader worker processes (0 = in the main process).")] = 0,

@@ -66,7 +66,7 @@ class CollectionConfig:
             raise SafegilError(f"max_steps={self.max_steps} must be >= 1")
         if self.batch_size < 1:
             raise SafegilError(f"batch_size={self.batch_size} must be >= 1")
-        check_device(self.device)
+        object.__setattr__(self, "device", check_device(self.device))  # the resolved name is recorded
         if self.scene is not None:
             if not system.scene_suites:
                 raise SafegilError(f"system {self.system!r} drives on a track: pass --track FILE, not --scene")

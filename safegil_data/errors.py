@@ -5,15 +5,20 @@ class SafegilError(ValueError):
     """Bad input from a user: the message names the bad value and what is allowed."""
 
 
-def check_device(device: str) -> None:
-    """cpu, or cuda where torch sees a GPU (checked without importing torch for cpu)."""
-    if device not in ("cpu", "cuda"):
-        raise SafegilError(f"device={device!r} must be cpu or cuda")
-    if device == "cuda":
-        import torch
+def check_device(device: str) -> str:
+    """The device a run computes on: cpu, cuda where torch sees a GPU, or auto (cuda if there is one, else cpu).
+    Returns the resolved name (cpu is checked without importing torch)."""
+    if device not in ("auto", "cpu", "cuda"):
+        raise SafegilError(f"device={device!r} must be auto, cpu or cuda")
+    if device == "cpu":
+        return device
+    import torch
 
-        if not torch.cuda.is_available():
-            raise SafegilError("device='cuda' asked for, but torch sees no CUDA device; use --device cpu")
+    if device == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if not torch.cuda.is_available():
+        raise SafegilError("device='cuda' asked for, but torch sees no CUDA device; use --device cpu")
+    return device
 
 
 def check_repo_id(repo_id: str) -> None:

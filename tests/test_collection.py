@@ -116,3 +116,8 @@ def test_bad_collection_configs(kwargs, fragment):
     with pytest.raises(SafegilError) as err:
         CollectionConfig(**{**base, **kwargs})
     assert fragment in str(err.value)
+
+
+def test_device_auto_resolves_to_what_torch_sees():
+    config = CollectionConfig("unicycle", "none", 1, device="auto")
+    assert config.device == ("cuda" if torch.cuda.is_available() else "cpu")
