@@ -17,7 +17,8 @@ import typer
 from pipelines._cli import int_list, one_line_errors
 from safegil_data.card import write_card
 from safegil_data.collection import CollectionConfig, Episode, collect, method_names
-from safegil_data.dagger import DaggerConfig, run_dagger
+from safegil_data.dagger import DaggerConfig
+from safegil_data.dart import DartConfig
 from safegil_data.dataset import DatasetWriter
 from safegil_data.errors import check_repo_id
 from safegil_data.methods import method_info
@@ -39,11 +40,18 @@ class CollectConfig:
     fast_write: bool = True  # skip lerobot's image-embedding pass (state-only data; same files)
     overwrite: bool = False
     dagger: DaggerConfig = DaggerConfig()  # rounds, mixing and learner training of --method dagger
+    dart: DartConfig = DartConfig()  # rounds, alpha and learner training of --method dart
 
     def __post_init__(self) -> None:
         check_not_overlapping(self.out_dir, [self.collection.scene, self.collection.track])
         if self.repo_id is not None:
             check_repo_id(self.repo_id)
+
+    @property
+    def rounds_settings(self):
+        """The settings of an on-policy method (the field its registration names), None for the others."""
+        name = method_info(self.collection.method).settings
+        return getattr(self, name) if name else None
 
     @property
     def resolved_repo_id(self) -> str:
@@ -77,10 +85,10 @@ def run(config: CollectConfig) -> Path:
                     _record(recorder, system, episode)
 
             label = f"collect {config.collection.system} / {config.collection.method}"
-            total = config.collection.episodes * (config.dagger.rounds if on_policy else 1)
+            total = config.collection.episodes * (config.rounds_settings.rounds if on_policy else 1)
             with collection_progress(label, total) as counts:
                 if on_policy:  # written once all rounds are in: the aggregate is the dataset
-                    episodes, summary["dagger_rounds"] = _collect_dagger(config, system, resolved.task, counts)
+                    episodes, summary["rounds"] = _collect_rounds(config, system, resolved.task, counts)
                     for episode in episodes:
                         on_episode(episode)
                 else:
@@ -91,7 +99,8 @@ def run(config: CollectConfig) -> Path:
                 recorder.close()
         seconds = time.perf_counter() - started
         summary.update(seconds=seconds, frames_per_s=summary["frames"] / seconds)
-        extra = {"dagger": dataclasses.asdict(config.dagger)} if on_policy else {}
+        extra = {method_info(config.collection.method).settings: dataclasses.asdict(config.rounds_settings)} \
+            if on_policy else {}
         write_json(root / SAFEGIL_DIR / "config.json", {**resolved.to_dict(), "repo_id": config.resolved_repo_id,
                                                         "system": system.describe(), "fps": writer.fps, **extra})
         write_json(root / SAFEGIL_DIR / "summary.json", summary)
@@ -103,13 +112,16 @@ def recording_id(config: CollectConfig, resolved) -> str:
     """Unique per dataset, stable per content: the repo id (shared by every seed) plus a hash of what was collected,
     so two recordings opened side by side in Rerun do not merge."""
     content = json.dumps({**resolved.to_dict(), "repo_id": config.resolved_repo_id,
-                          "dagger": dataclasses.asdict(config.dagger)}, sort_keys=True, default=str)
+                          "rounds": dataclasses.asdict(config.rounds_settings) if config.rounds_settings else None},
+                         sort_keys=True, default=str)
     return f"{config.resolved_repo_id}-{hashlib.sha256(content.encode()).hexdigest()[:12]}"
 
 
-def _collect_dagger(config: CollectConfig, system: TaskSystem, task: str, counts) -> tuple[list[Episode], list]:
-    """DAgger rounds; each intermediate learner is trained by lerobot on the aggregate so far, in a scratch
-    directory beside the output that is removed afterwards."""
+def _collect_rounds(config: CollectConfig, system: TaskSystem, task: str, counts) -> tuple[list[Episode], list]:
+    """The rounds of an on-policy method (DAgger, DART); each intermediate learner is trained by lerobot on the
+    aggregate so far, in a locked scratch directory beside the output that is removed afterwards."""
+    info = method_info(config.collection.method)
+    settings = config.rounds_settings
     from pipelines.train import TrainConfig, checkpoints
     from pipelines.train import run as train_run
     from safegil_data.evaluation import PolicyController
@@ -126,10 +138,10 @@ def _collect_dagger(config: CollectConfig, system: TaskSystem, task: str, counts
             writer.close()
         (data / SAFEGIL_DIR).mkdir(exist_ok=True)
         write_json(data / SAFEGIL_DIR / "config.json", {"repo_id": config.resolved_repo_id,
-                                                        "config": {"system": system.name, "method": "dagger"}})
+                                                        "config": {"system": system.name, "method": info.name}})
         out = train_run(TrainConfig(dataset=data, out_dir=scratch / f"round_{round_index}" / "train",
-                                    seeds=(config.dagger.train_seed,), steps=config.dagger.train_steps,
-                                    hidden_dims=config.dagger.hidden_dims))
+                                    seeds=(settings.train_seed,), steps=settings.train_steps,
+                                    hidden_dims=settings.hidden_dims))
         return PolicyController(checkpoints(out)[0], system, config.collection.device)
 
     def on_round(round_index: int, aggregate: list[Episode]) -> None:
@@ -137,8 +149,8 @@ def _collect_dagger(config: CollectConfig, system: TaskSystem, task: str, counts
                       "frames": int(sum(e.length for e in aggregate))})
 
     with locked_area(config.out_dir, "dagger") as scratch:
-        episodes = run_dagger(config.collection, config.dagger, train, on_round=on_round, on_step=counts.step,
-                              on_finish=counts.finish)
+        episodes = info.run_rounds(config.collection, settings, train, on_round=on_round, on_step=counts.step,
+                                   on_finish=counts.finish)
     return episodes, sizes
 
 
@@ -163,11 +175,16 @@ def collect_command(
                      ] = None,
     track: Annotated[Path | None, typer.Option(help="racecar: F1TENTH centerline CSV; default: the shipped "
                                                      "training track.")] = None,
-    rounds: Annotated[int, typer.Option(help="DAgger: rounds, round 0 being the expert's demonstrations.")] = 4,
+    rounds: Annotated[int, typer.Option(help="DAgger, DART: rounds, round 0 being the expert's demonstrations.")
+                      ] = 4,
     beta: Annotated[float, typer.Option(help="DAgger: round r executes the expert's action with probability "
                                              "beta**r.")] = 0.5,
-    dagger_steps: Annotated[int, typer.Option(help="DAgger: lerobot steps per intermediate learner.")] = 1000,
-    dagger_hidden: Annotated[str, typer.Option(help="DAgger: hidden sizes of the intermediate learners.")
+    alpha: Annotated[float | None, typer.Option(help="DART: rescale the estimated noise to this expected error "
+                                                     "(DART's alpha); default: as estimated.")] = None,
+    dagger_steps: Annotated[int, typer.Option("--dagger-steps", "--learner-steps",
+                                              help="DAgger, DART: lerobot steps per intermediate learner.")] = 1000,
+    dagger_hidden: Annotated[str, typer.Option("--dagger-hidden", "--learner-hidden",
+                                               help="DAgger, DART: hidden sizes of the intermediate learners.")
                              ] = "64,64,64",
     d_bar_max: Annotated[float | None, typer.Option(help="d_bar_max as a fraction of u_bar; default: the preset.")
                          ] = None,
@@ -189,15 +206,16 @@ def collect_command(
     collection = CollectionConfig(system=system, method=method, episodes=episodes, seed=seed, scene=scene,
                                   track=track, d_bar_max_fraction=d_bar_max, max_steps=max_steps,
                                   batch_size=batch_size, device=device, compile=compile)
-    dagger = DaggerConfig(rounds=rounds, beta=beta, train_steps=dagger_steps,
-                          hidden_dims=int_list("--dagger-hidden", dagger_hidden))
+    hidden = int_list("--dagger-hidden", dagger_hidden)
+    dagger = DaggerConfig(rounds=rounds, beta=beta, train_steps=dagger_steps, hidden_dims=hidden)
+    dart = DartConfig(rounds=rounds, alpha=alpha, train_steps=dagger_steps, hidden_dims=hidden)
     overrides = {k: v for k, v in (("num_samples", samples), ("horizon", horizon), ("top_k", top_k),
                                    ("temperature", temperature)) if v is not None}
     if overrides:  # the preset, overridden field by field (0 is a value, and an error, not "the preset")
         collection = dataclasses.replace(collection, adversary=dataclasses.replace(collection.resolved().adversary,
                                                                                      **overrides))
     path = run(CollectConfig(out_dir=out, collection=collection, repo_id=repo_id, record=record,
-                             overwrite=overwrite, dagger=dagger))
+                             overwrite=overwrite, dagger=dagger, dart=dart))
     summary = json.loads((path / SAFEGIL_DIR / "summary.json").read_text())
     t = summary["terminations"]
     typer.echo(f"{summary['episodes']} episodes, {summary['frames']:,} frames in {summary['seconds']:.1f} s "

@@ -29,9 +29,8 @@ def write_card(root: Path, repo_id: str, system: TaskSystem, resolved, summary: 
     }
     obs_names = ", ".join(system.observation_names[:3]) + ", ..."
     expert = resolved.expert.description
-    how = ("the current learner drives (the expert's action is executed with probability beta**round); "
-           "`disturbance` is what the learner added to the label" if info.on_policy else
-           "the injector adds a disturbance; the system steps with `applied_action = clip(action + disturbance)`")
+    how = info.how or ("the injector adds a disturbance; the system steps with "
+                       "`applied_action = clip(action + disturbance)`")
     body = f"""
 # {repo_id}
 

@@ -19,9 +19,6 @@ from safegil_data.collection import CollectionConfig, Episode, collect
 from safegil_data.errors import SafegilError
 from safegil_data.methods import MethodInfo, register_method
 
-register_method(MethodInfo("dagger", "DAgger", "DAgger: rounds of learner rollouts (mixed with the expert) "
-                           "relabeled by the expert, aggregated", order=5, on_policy=True))
-
 
 @dataclass(frozen=True)
 class DaggerConfig:
@@ -77,3 +74,10 @@ def run_dagger(config: CollectionConfig, dagger: DaggerConfig, train: Callable[[
         if on_round is not None:
             on_round(r, aggregate)
     return aggregate
+
+
+register_method(MethodInfo("dagger", "DAgger", "DAgger: rounds of learner rollouts (mixed with the expert) "
+                           "relabeled by the expert, aggregated", order=5, on_policy=True, run_rounds=run_dagger,
+                           settings="dagger",
+                           how="the current learner drives (the expert's action is executed with probability "
+                               "beta**round); `disturbance` is what the learner added to the label"))

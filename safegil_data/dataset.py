@@ -87,7 +87,10 @@ def episode_metadata(episode: Episode) -> dict:
         f"{EPISODE_PREFIX}scene": json.dumps(episode.scene.to_dict()),
         f"{EPISODE_PREFIX}min_safety_margin_m": float(episode.safety_margin.min()),
         f"{EPISODE_PREFIX}final_state": json.dumps([float(v) for v in episode.final_state]),
-        f"{EPISODE_PREFIX}round": int(episode.extra.get("round", 0)),  # DAgger's round; 0 for every other method
+        f"{EPISODE_PREFIX}round": int(episode.extra.get("round", 0)),  # DAgger's or DART's round; else 0
+        # DART's noise covariance (nu x nu) for its episodes only: other datasets keep their schema
+        **({f"{EPISODE_PREFIX}noise_covariance": json.dumps(episode.extra["noise_covariance"])}
+           if "noise_covariance" in episode.extra else {}),
     }
 
 

@@ -7,9 +7,10 @@ modules load; nothing else lists method names. ``expert`` is the reference row o
 from __future__ import annotations
 
 import importlib
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
-_BUILTIN_MODULES = ("safegil_data.injectors", "safegil_data.dagger")
+_BUILTIN_MODULES = ("safegil_data.injectors", "safegil_data.dagger", "safegil_data.dart")
 
 
 @dataclass(frozen=True)
@@ -20,6 +21,11 @@ class MethodInfo:
     order: int  # in reports: the reference and BC first
     on_policy: bool = False  # rounds of learner rollouts (run through its own module, not an injector)
     collects: bool = True  # a way of collecting data (the expert's own evaluation row does not)
+    # on-policy methods: run_rounds(collection, settings, train, on_round, **callbacks) -> episodes, where
+    # settings is the collect stage's config field named by ``settings`` (its rounds, learner training, ...)
+    run_rounds: Callable | None = field(default=None, compare=False)
+    settings: str | None = None
+    how: str | None = None  # for the dataset card: what is executed, where it is not clip(action + disturbance)
 
 
 _METHODS: dict[str, MethodInfo] = {}

@@ -16,7 +16,10 @@ def data_provenance(dataset: Path) -> dict:
     if config.is_file():
         saved = json.loads(config.read_text())
         collection = saved.get("config", {})
-        rounds = saved.get("dagger", {}).get("rounds", 1)  # on-policy datasets record their rounds there
+        from safegil_data.methods import method_info
+
+        settings = method_info(collection.get("method") or "").settings  # on-policy: rounds of episodes
+        rounds = saved.get(settings, {}).get("rounds", 1) if settings else 1
         episodes = collection.get("episodes")
         out.update(method=collection.get("method"), system=collection.get("system"),
                    demonstrations=None if episodes is None else episodes * rounds)

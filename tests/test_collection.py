@@ -107,7 +107,7 @@ def test_every_injector_reports_a_bounded_disturbance(name, four_cylinders):
     ({"system": "boat"}, "unknown system 'boat'"),
     ({"system": "dubins"}, "has no task"),
     ({"method": "adversarial"},
-     "unknown method 'adversarial'; choose one of: dagger, gaussian, mpc-safegil, none, uniform"),
+     "unknown method 'adversarial'; choose one of: dagger, dart, gaussian, mpc-safegil, none, uniform"),
     ({"d_bar_max_fraction": 1.0}, "d_bar_max=1.0 x u_bar must be in [0, 1)"),
     ({"episodes": 0}, "episodes=0"),
 ])

@@ -43,7 +43,7 @@ def test_dagger_collects_one_dataset_of_all_rounds(dagger):
     config = json.loads((dagger / "dagger" / "safegil" / "config.json").read_text())
     assert config["config"]["method"] == "dagger" and config["dagger"]["rounds"] == 2
     summary = json.loads((dagger / "dagger" / "safegil" / "summary.json").read_text())
-    assert [r["episodes"] for r in summary["dagger_rounds"]] == [2, 4]
+    assert [r["episodes"] for r in summary["rounds"]] == [2, 4]
     assert not list(dagger.glob(".dagger*"))  # the intermediate learners' scratch is gone
     recording = (dagger / "dagger" / "safegil" / "recording.rrd").read_bytes()
     for entity in (b"world/track", b"world/trajectory", b"world/rays", b"world/disturbance"):  # paths are plain text
