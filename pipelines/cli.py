@@ -1,8 +1,8 @@
 """The `safegil` console script: one typer command per stage, each a thin adapter over `pipelines.<stage>.run`.
 
 Stage modules import torch, lerobot or JAX, which take seconds; the console script imports only the stage it
-runs, so `safegil --help`, `--version` and `safegil report ...` start at once. ``app`` (for tests and embedding)
-is the whole application with every stage loaded.
+runs, so `safegil --help` and `--version` start at once and a stage pays only for its own imports. ``app``
+(for tests and embedding) is the whole application with every stage loaded.
 """
 
 from __future__ import annotations
@@ -108,7 +108,4 @@ def main() -> None:
     except (typer.Abort, KeyboardInterrupt):
         typer.echo("interrupted: nothing was written", err=True)
         sys.exit(130)
-    except BrokenPipeError:  # `safegil --help | head`: the reader left; nothing to report
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        sys.exit(0)
     sys.exit(code if isinstance(code, int) else 0)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -228,8 +229,9 @@ def run(config: EvalConfig) -> Path:
                                                                    for m, _ in per_checkpoint]))
         report["per_start"] = per_checkpoint[0][0]["per_start"]
         (stage / "scenes").mkdir()
-        for case in cases:
-            save_scene(case.scene, stage / "scenes" / f"{case.name}.json")
+        for i, case in enumerate(cases):  # numbered: names come from the files and need not be unique or safe
+            safe = re.sub(r"[^A-Za-z0-9._-]+", "_", case.name).strip("._") or "scene"
+            save_scene(case.scene, stage / "scenes" / f"{i:03d}_{safe}.json")
         if len(cases) == 1:
             save_scene(cases[0].scene, stage / "scene.json")
         first = per_checkpoint[0]

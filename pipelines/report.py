@@ -56,7 +56,7 @@ def collect_rows(runs: Path) -> list[dict]:
                              "method": ckpt.get("method") or "?", "demonstrations": ckpt.get("demonstrations"),
                              "seed": ckpt.get("train_seed"), "source": str(path.parent),
                              **{k: float(ckpt[k]) for k in METRICS}})
-        except (ValueError, KeyError, TypeError) as err:
+        except (ValueError, KeyError, TypeError, AttributeError) as err:
             raise SafegilError(f"{str(path)!r} is not a metrics.json written by `safegil eval` ({err!r})") from None
     return rows
 

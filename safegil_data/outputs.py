@@ -26,10 +26,14 @@ STAGING_KINDS = ("partial", "dagger")  # the hidden areas a run keeps beside its
 UNLOCKED_GRACE_S = 30.0  # an area younger than this with no lock file yet may be a run that is starting up
 
 
+def _present(path: Path) -> bool:
+    return path.exists() or path.is_symlink()  # a dangling link is there too
+
+
 def check_output_dir(out_dir: Path, overwrite: bool) -> None:
     if out_dir.exists() and not out_dir.is_dir():
         raise SafegilError(f"output path {str(out_dir)!r} is a file, not a directory; choose a directory path")
-    if out_dir.exists() and not overwrite:
+    if _present(out_dir) and not overwrite:
         raise SafegilError(f"output directory {str(out_dir)!r} already exists; pass --overwrite to replace it")
 
 
@@ -59,9 +63,11 @@ def _area_is_live(area: Path) -> tuple[bool, str]:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
         return True, os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+    else:  # unlocked: dead, unless its run made the file and has not locked it yet (no pid written)
+        starting = not os.pread(fd, 32, 0) and time.time() - os.fstat(fd).st_mtime < UNLOCKED_GRACE_S
+        return starting, "?"
     finally:
         os.close(fd)  # closing drops the probe's lock, if it took one
-    return False, "?"
 
 
 def claim_staging_areas(out_dir: Path) -> None:
@@ -78,10 +84,19 @@ def claim_staging_areas(out_dir: Path) -> None:
                                "wait for it to finish or choose another --out")
         stale.append(area)
     for area in stale:
+        _restore_replaced(area, out_dir)
         shutil.rmtree(area, ignore_errors=True)
     if stale:
         print(f"note: removed {len(stale)} stale staging area(s) of {str(out_dir)!r} left by a run that was killed "
               f"({', '.join(a.name for a in stale)})", file=sys.stderr)
+
+
+def _restore_replaced(area: Path, out_dir: Path) -> None:
+    """A run killed between moving the old output aside and moving its own in leaves the old one in its area:
+    put it back rather than delete the only copy."""
+    replaced = area / "replaced"
+    if replaced.is_dir() and not _present(out_dir):
+        os.rename(replaced, out_dir)
 
 
 @contextlib.contextmanager
@@ -94,7 +109,7 @@ def locked_area(out_dir: Path, kind: str) -> Iterator[Path]:
         raise SafegilError(f"cannot write beside {str(out_dir)!r}: {err.strerror or err}") from None
     fd = os.open(area / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        fcntl.flock(fd, fcntl.LOCK_EX)  # blocking: a probing run holds it for microseconds at most
         os.write(fd, str(os.getpid()).encode())
         yield area
     finally:
@@ -115,27 +130,32 @@ def staged_output(out_dir: Path, *, overwrite: bool = False, create: bool = True
     """
     out_dir = Path(out_dir)
     check_not_overlapping(out_dir, inputs)
+    claim_staging_areas(out_dir)  # first: it may put back an output a killed run had moved aside
     check_output_dir(out_dir, overwrite)
-    claim_staging_areas(out_dir)
-    existed = out_dir.exists()
+    existed = _present(out_dir)
     with locked_area(out_dir, "partial") as holder:
         stage = holder / out_dir.name
         if create:
             stage.mkdir()
         yield stage
-        if out_dir.exists() or out_dir.is_symlink():
+        if _present(out_dir):
             if not existed:
                 raise SafegilError(f"{str(out_dir)!r} appeared while this run was working; it was left untouched "
                                    "and this run's result discarded (rerun with --overwrite to replace it)")
             os.rename(out_dir, holder / "replaced")  # checked at the start and --overwrite given: goes with holder
         try:
             os.rename(stage, out_dir)  # fails on a non-empty directory that appeared since the check above
-        except OSError:
+        except BaseException as err:  # a signal between the two renames included: the old output goes back
             kept = ""
-            if (holder / "replaced").exists():  # never lose the replaced output to this race
-                kept_at = out_dir.with_name(f"{out_dir.name}.replaced-{os.getpid()}")
-                os.rename(holder / "replaced", kept_at)
-                kept = f"; the output it was to replace is kept at {str(kept_at)!r}"
+            if (holder / "replaced").exists():
+                if not _present(out_dir):
+                    os.rename(holder / "replaced", out_dir)
+                else:  # never lose the replaced output to this race
+                    kept_at = out_dir.with_name(f"{out_dir.name}.replaced-{os.getpid()}")
+                    os.rename(holder / "replaced", kept_at)
+                    kept = f"; the output it was to replace is kept at {str(kept_at)!r}"
+            if not isinstance(err, OSError):
+                raise
             raise SafegilError(f"{str(out_dir)!r} appeared while this run was moving its result into place; it was "
                                f"left untouched{kept}") from None
 

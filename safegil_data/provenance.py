@@ -34,7 +34,12 @@ def checkpoint_provenance(checkpoint: Path | None) -> dict:
     out = {"checkpoint": str(checkpoint), "method": None, "demonstrations": None, "train_seed": None}
     stored = checkpoint / PROVENANCE
     if stored.is_file():  # written by `safegil train`: holds even after the dataset moved
-        return {**out, **json.loads(stored.read_text())}
+        try:
+            return {**out, **json.loads(stored.read_text())}
+        except (json.JSONDecodeError, TypeError):
+            from safegil_data.errors import SafegilError
+
+            raise SafegilError(f"{str(stored)!r} is not valid provenance JSON") from None
     train_config = checkpoint / "train_config.json"
     if train_config.is_file():  # a plain lerobot-train run: follow its dataset root
         cfg = json.loads(train_config.read_text())

@@ -143,3 +143,42 @@ def test_a_slow_start_is_not_mistaken_for_a_dead_run(tmp_path):
     with staged_output(out):
         pass
     assert out.is_dir() and _hidden(tmp_path) == []
+
+
+def test_a_dangling_link_at_the_output_is_replaced_with_overwrite(tmp_path):
+    out = tmp_path / "out"
+    out.symlink_to(tmp_path / "nowhere")
+    with pytest.raises(SafegilError, match="already exists"), staged_output(out):
+        pass
+    with staged_output(out, overwrite=True) as stage:
+        (stage / "new.txt").write_text("new")
+    assert (out / "new.txt").read_text() == "new" and not out.is_symlink()
+
+
+def test_an_interruption_between_the_final_moves_puts_the_old_output_back(tmp_path, monkeypatch):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "old.txt").write_text("old")
+    real_rename = os.rename
+
+    def interrupted(src, dst):
+        if Path(src).name == "out" and Path(src).parent != tmp_path:  # the stage moving in: Ctrl-C lands here
+            raise KeyboardInterrupt
+        return real_rename(src, dst)
+
+    monkeypatch.setattr(os, "rename", interrupted)
+    with pytest.raises(KeyboardInterrupt), staged_output(out, overwrite=True) as stage:
+        (stage / "new.txt").write_text("new")
+    assert (out / "old.txt").read_text() == "old" and _hidden(tmp_path) == []
+
+
+def test_an_output_a_killed_run_had_moved_aside_comes_back(tmp_path, capsys):
+    out = tmp_path / "out"
+    stale = tmp_path / ".out.partial-dead"
+    (stale / "replaced").mkdir(parents=True)
+    (stale / "replaced" / "old.txt").write_text("old")
+    (stale / "lock").write_text("12345")  # unlocked: its run is gone
+    # back in place, so replacing it needs --overwrite again
+    with pytest.raises(SafegilError, match="already exists"), staged_output(out):
+        pass
+    assert (out / "old.txt").read_text() == "old" and _hidden(tmp_path) == []

@@ -47,9 +47,9 @@ def test_eval_over_a_suite_and_files_reports_per_scene_rates(tmp_path):
     outcomes = [s["outcome"] for s in ckpt["per_start"]]
     assert ckpt["timeout_rate"] == outcomes.count("timeout") / 4 == np.mean([s["timeout_rate"]
                                                                              for s in ckpt["per_scene"]])
-    assert sorted(p.name for p in (tmp_path / "suite" / "scenes").iterdir()) == ["suite_0_000.json",
-                                                                                  "suite_0_001.json"]
-    scene = tmp_path / "suite" / "scenes" / "suite_0_001.json"
+    assert sorted(p.name for p in (tmp_path / "suite" / "scenes").iterdir()) == ["000_suite_0_000.json",
+                                                                                  "001_suite_0_001.json"]
+    scene = tmp_path / "suite" / "scenes" / "001_suite_0_001.json"
     result = invoke("eval", "--policy", "expert", "--system", "unicycle", "--scene", scene, "--scene", scene,
                     "--scenes", "1", "--starts", "2", "--max-steps", "5", "--no-record", "--out", tmp_path / "files")
     assert result.exit_code == 0, result.output
