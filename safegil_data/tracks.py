@@ -34,12 +34,20 @@ def _first_crossing(points: np.ndarray, chunk: int = 256) -> tuple[int, int] | N
     def side(o, direction, q):  # sign of the cross product (direction x (q - o)), broadcast
         return np.sign(direction[..., 0] * (q[..., 1] - o[..., 1]) - direction[..., 1] * (q[..., 0] - o[..., 0]))
 
+    def on(o, direction, q):  # q on the segment o -> o + direction (given it is on the line)
+        t = ((q - o) * direction).sum(-1)
+        return (t >= 0) & (t <= (direction * direction).sum(-1))
+
     for lo in range(0, n, chunk):
         i = np.arange(lo, min(lo + chunk, n))[:, None]  # (C, 1)
         j = np.arange(n)[None, :]  # (1, P)
-        a0, ad, b0, b1, bd = p0[i], d[i], p0[j], p1[j], d[j]
-        hit = ((side(a0, ad, b0) * side(a0, ad, b1) < 0) & (side(b0, bd, a0) * side(b0, bd, p1[i]) < 0)
-               & (j > i + 1) & ~((i == 0) & (j == n - 1)))  # (C, P) proper crossings of non-neighbours
+        a0, ad, a1, b0, b1, bd = p0[i], d[i], p1[i], p0[j], p1[j], d[j]
+        s_b0, s_b1, s_a0, s_a1 = side(a0, ad, b0), side(a0, ad, b1), side(b0, bd, a0), side(b0, bd, a1)
+        proper = (s_b0 * s_b1 < 0) & (s_a0 * s_a1 < 0)
+        # touching: an end of one segment on the other (a crossing through a waypoint, a repeated waypoint)
+        touch = (((s_b0 == 0) & on(a0, ad, b0)) | ((s_b1 == 0) & on(a0, ad, b1))
+                 | ((s_a0 == 0) & on(b0, bd, a0)) | ((s_a1 == 0) & on(b0, bd, a1)))
+        hit = (proper | touch) & (j > i + 1) & ~((i == 0) & (j == n - 1))  # (C, P), non-neighbours only
         if hit.any():
             ci, cj = np.argwhere(hit)[0]
             return int(i[ci, 0]), int(cj)

@@ -132,3 +132,14 @@ def test_reads_the_real_f1tenth_format_with_its_map_yaml():
     assert abs(track.length_m - 343.3) < 0.5
     assert track.map_info["resolution_m"] == pytest.approx(0.05796)
     assert track.map_info["image"].endswith("Spielberg_map.png")
+
+
+def test_a_centerline_crossing_itself_exactly_at_a_waypoint_is_rejected():
+    import numpy as np
+
+    from safegil_data.tracks import Track, TrackError
+
+    corners = np.array([(0, 0), (5, 5), (10, 0), (5, -5), (0, 0), (-5, 5), (-10, 0), (-5, -5)], float)  # an 8
+    points = np.concatenate([np.linspace(corners[k], corners[(k + 1) % 8], 10, endpoint=False) for k in range(8)])
+    with pytest.raises(TrackError, match="crosses itself"):
+        Track(points, np.ones(len(points)), np.ones(len(points)), name="eight")
