@@ -148,7 +148,7 @@ def _collect_rounds(config: CollectConfig, system: TaskSystem, task: str, counts
         sizes.append({"round": round_index, "episodes": len(aggregate),
                       "frames": int(sum(e.length for e in aggregate))})
 
-    with locked_area(config.out_dir, "dagger") as scratch:
+    with locked_area(config.out_dir, "rounds") as scratch:
         episodes = info.run_rounds(config.collection, settings, train, on_round=on_round, on_step=counts.step,
                                    on_finish=counts.finish)
     return episodes, sizes

@@ -44,11 +44,7 @@ def _load(root: Path) -> dict:
     from safegil_data.dataset import read_episode_metadata, read_frames
     from safegil_data.registry import system_class, system_names
 
-    if not (root / "meta" / "info.json").is_file():
-        raise SafegilError(f"{str(root)!r} is not a LeRobot dataset (no meta/info.json)")
-    info = json.loads((root / "meta" / "info.json").read_text())
-    config_path = root / "safegil" / "config.json"
-    config = json.loads(config_path.read_text()) if config_path.is_file() else {}
+    info, config = check_dataset(root), safegil_config(root)
     frames = read_frames(root)
     episodes = read_episode_metadata(root)
     state_names = info["features"]["observation.environment_state"]["names"]

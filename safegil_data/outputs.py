@@ -1,8 +1,9 @@
 """Writing artifacts safely: staged into a hidden sibling directory, moved into place only when complete.
 
-Every staging area (``.NAME.partial-*``, and scratch areas such as DAgger's ``.NAME.dagger-*``) holds a lock file
-that its run keeps ``flock``-ed while it lives. The kernel drops the lock when the process dies, however it dies
-(kill -9 included), so a later run can tell a live writer from a dead one's leftovers without guessing from pids.
+Every staging area (``.NAME.partial-*``, and the scratch area of on-policy rounds, ``.NAME.rounds-*``) holds a
+lock file that its run keeps ``flock``-ed while it lives. The kernel drops the lock when the process dies, however
+it dies (kill -9 included), so a later run can tell a live writer from a dead one's leftovers without guessing
+from pids.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from pathlib import Path
 from safegil_data.errors import SafegilError
 
 LOCK_FILE = "lock"
-STAGING_KINDS = ("partial", "dagger")  # the hidden areas a run keeps beside its target
+STAGING_KINDS = ("partial", "rounds", "dagger")  # hidden areas a run keeps beside its target ("dagger": older runs')
 UNLOCKED_GRACE_S = 30.0  # an area younger than this with no lock file yet may be a run that is starting up
 
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from safegil_data.dataset_files import safegil_config
+
 PROVENANCE = "safegil_provenance.json"  # beside model.safetensors in every checkpoint safegil trains
 
 
@@ -12,9 +14,8 @@ def data_provenance(dataset: Path) -> dict:
     """method, demonstrations (all rounds of an on-policy method) and system of a dataset; None where unknown."""
     dataset = Path(dataset).resolve()
     out = {"dataset": str(dataset), "method": None, "demonstrations": None, "system": None}
-    config = dataset / "safegil" / "config.json"
-    if config.is_file():
-        saved = json.loads(config.read_text())
+    saved = safegil_config(dataset)
+    if saved:
         collection = saved.get("config", {})
         from safegil_data.methods import method_info
 
