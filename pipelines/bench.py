@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated
 
+import numpy as np
 import torch
 import typer
 
@@ -21,6 +22,15 @@ from safegil_data.outputs import staged_output, to_jsonable, write_json
 from safegil_data.progress import progress_bar
 from safegil_data.registry import make_system
 from safegil_data.scenes import SceneBatch, load_scene
+
+VARIANTS = ("eager", "compiled", "step-loop")
+
+
+def step_loop_model(system):
+    """The same system without its closed-form ``min_margin_along``: the generic per-step loop of ``System``."""
+    from safegil_data.systems.base import System
+
+    return type(f"{type(system).__name__}StepLoop", (type(system),), {"min_margin_along": System.min_margin_along})()
 
 
 @dataclass(frozen=True)
@@ -33,7 +43,9 @@ class BenchConfig:
     d_bar: float = 0.5  # rad/s
     min_time_s: float = 1.0  # each measurement repeats until it has run this long (at least twice)
     peer: bool = True  # also time pytorch_mppi
-    variants: tuple[str, ...] = ("eager", "compiled")  # safegil without / with torch.compile
+    variants: tuple[str, ...] = ("eager", "compiled", "step-loop")  # closed form without / with torch.compile;
+    # step-loop: the generic System.min_margin_along loop of the same model, as a model without a closed form runs
+    mujoco_batches: tuple[int, ...] = (1, 16)  # states per call through the 6-DoF MuJoCo quadrotor; () = none
     devices: tuple[str, ...] = ()  # empty = cpu, plus cuda when available
     seed: int = 0
     overwrite: bool = False
@@ -43,8 +55,10 @@ class BenchConfig:
             raise SafegilError(f"batches={self.batches} must be one or more sizes >= 1")
         if not self.min_time_s > 0:
             raise SafegilError(f"min_time={self.min_time_s} must be > 0 seconds")
-        if not self.variants or set(self.variants) - {"eager", "compiled"}:
-            raise SafegilError(f"variants={self.variants} must be eager and/or compiled")
+        if not self.variants or set(self.variants) - set(VARIANTS):
+            raise SafegilError(f"variants={self.variants} must be among {', '.join(VARIANTS)}")
+        if self.mujoco_batches and min(self.mujoco_batches) < 1:
+            raise SafegilError(f"mujoco_batches={self.mujoco_batches} must be sizes >= 1 (or none)")
         bad = [d for d in self.devices if d not in ("cpu", "cuda")]
         if bad:
             raise SafegilError(f"devices {bad} not understood; use cpu and/or cuda")
@@ -120,8 +134,8 @@ def run(config: BenchConfig) -> Path:
             for device in config.resolved_devices:
                 sync = torch.cuda.synchronize if device == "cuda" else (lambda: None)
                 scenes = SceneBatch.from_scenes([scene], device=device)
-                adversaries = {v: MPPIAdversary(system, mppi_config, device=device, compile=v == "compiled")
-                               for v in config.variants}
+                adversaries = {v: MPPIAdversary(step_loop_model(system) if v == "step-loop" else system, mppi_config,
+                                                device=device, compile=v == "compiled") for v in config.variants}
                 peer = _pytorch_mppi_solver(system, scenes, config, device) if config.peer else None
                 for batch in config.batches:
                     gen = torch.Generator().manual_seed(config.seed + batch)
@@ -144,16 +158,62 @@ def run(config: BenchConfig) -> Path:
                             "pytorch_mppi_sample_steps_per_s": None if theirs is None else steps / theirs,
                             "speedup": None if theirs is None else theirs / ours})
                     advance(1)
+        mujoco_rows = _mujoco_rows(config) if config.mujoco_batches else []
         import pytorch_mppi
 
-        report = {"rows": rows, "config": to_jsonable(config),
+        report = {"rows": rows, "mujoco_rows": mujoco_rows, "config": to_jsonable(config),
                   "environment": {
                       "torch": torch.__version__, "threads": torch.get_num_threads(),
                       "pytorch_mppi": getattr(pytorch_mppi, "__version__", "0.9.x"),
                       "cuda": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None}}
         write_json(stage / "bench_mppi.json", report)
-        (stage / "bench_mppi.md").write_text(format_table(rows) + "\n")
+        (stage / "bench_mppi.md").write_text(format_table(rows) + "\n\n" + format_mujoco_table(mujoco_rows) + "\n")
     return config.out_dir
+
+
+def _mujoco_rows(config: BenchConfig) -> list[dict]:
+    """The adversary through the 6-DoF MuJoCo quadrotor (closed-loop cascade at the physics rate), against the
+    raw open-loop ``mujoco.rollout`` of the same model, thread count and number of copies: the limit."""
+    system = make_system("quadrotor")
+    full = system.adversary_dynamics()["mujoco"]()
+    mppi = MPPIConfig(config.num_samples, config.horizon, min(config.top_k, config.num_samples))
+    adversary = MPPIAdversary(full, mppi)
+    per_command = full.rollout.controller.physics_steps_per_command
+    scene = system.sample_scene(np.random.default_rng(config.seed))
+    rows = []
+    with progress_bar("MuJoCo rows", total=len(config.mujoco_batches), unit="rows") as advance:
+        for batch in config.mujoco_batches:
+            rng = np.random.default_rng(config.seed + batch)
+            x = torch.from_numpy(np.stack([system.sample_state(rng, scene) for _ in range(batch)]))  # (B, nx)
+            states = full.adversary_state(x)
+            scenes = SceneBatch.from_scenes([scene] * batch)
+            gens = [torch.Generator().manual_seed(config.seed + i) for i in range(batch)]
+            d_bar = 0.5 * float(system.u_half_range[0])
+            ours = _seconds_per_call(
+                lambda s=states, sc=scenes, d=d_bar, g=gens: adversary.solve(s, sc, d, generator=g),
+                config.min_time_s, lambda: None)
+            copies = min(batch, adversary.chunk) * mppi.num_samples  # copies per pool call
+            raw = full.rollout.raw_steps_per_s(copies, per_command, config.min_time_s)
+            physics = batch * mppi.num_samples * mppi.horizon * per_command / ours
+            rows.append({"batch": batch, "system": "quadrotor", "dynamics": full.describe(),
+                         "num_samples": mppi.num_samples, "horizon": mppi.horizon, "states_per_s": batch / ours,
+                         "sample_steps_per_s": batch * mppi.num_samples * mppi.horizon / ours,
+                         "physics_steps_per_s": physics, "raw_rollout_steps_per_s": raw, "ratio_to_raw": physics / raw,
+                         "threads": len(full.rollout.datas)})
+            advance(1)
+    full.rollout.close()
+    return rows
+
+
+def format_mujoco_table(rows: list[dict]) -> str:
+    lines = ["| world | batch B | N | H | states/s | sample-steps/s | physics steps/s | raw mujoco.rollout steps/s "
+             "| ratio |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        lines.append(f"| 6-DoF MuJoCo quadrotor ({r['threads']} threads) | {r['batch']} | {r['num_samples']} | "
+                     f"{r['horizon']} | {r['states_per_s']:.2f} | {r['sample_steps_per_s']:,.0f} | "
+                     f"{r['physics_steps_per_s']:,.0f} | {r['raw_rollout_steps_per_s']:,.0f} | "
+                     f"{r['ratio_to_raw']:.2f} |")
+    return "\n".join(lines)
 
 
 def format_table(rows: list[dict]) -> str:
@@ -181,18 +241,24 @@ def mppi_command(
     horizon: Annotated[int, typer.Option("--horizon", "-H", help="Horizon in steps of 0.1 s.")] = 20,
     min_time: Annotated[float, typer.Option(help="Seconds each measurement repeats for (at least 2 runs).")] = 1.0,
     peer: Annotated[bool, typer.Option(help="Also time pytorch_mppi on the same problem.")] = True,
-    variants: Annotated[str, typer.Option(help="safegil variants: eager, compiled (torch.compile, ~40 s once).")
-                        ] = "eager,compiled",
+    variants: Annotated[str, typer.Option(help="safegil variants: eager, compiled (torch.compile, ~40 s once), "
+                                               "step-loop (the generic loop, no closed form).")
+                        ] = "eager,compiled,step-loop",
+    mujoco_batches: Annotated[str, typer.Option(help="Batch sizes through the 6-DoF MuJoCo quadrotor; '' = none.")
+                              ] = "1,16",
     devices: Annotated[str, typer.Option(help="Comma-separated: cpu, cuda; empty = cpu (+ cuda if present).")] = "",
     overwrite: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
 ) -> None:
     """States solved per second (N x H sample-steps each) for the MPC-SafeGIL adversary vs pytorch_mppi."""
     config = BenchConfig(out_dir=out, batches=int_list("--batches", batches), num_samples=samples, horizon=horizon,
                          min_time_s=min_time, peer=peer, variants=tuple(v for v in variants.split(",") if v),
+                         mujoco_batches=int_list("--mujoco-batches", mujoco_batches) if mujoco_batches else (),
                          devices=tuple(d for d in devices.split(",") if d), overwrite=overwrite)
     path = run(config)
     report = json.loads((path / "bench_mppi.json").read_text())
     typer.echo(format_table(report["rows"]))
+    if report["mujoco_rows"]:
+        typer.echo(format_mujoco_table(report["mujoco_rows"]))
     typer.echo(f"wrote {path}/bench_mppi.json")
 
 

@@ -198,6 +198,9 @@ def collect_command(
     batch_size: Annotated[int, typer.Option(help="Episodes simulated side by side.")] = 128,
     device: Annotated[str, typer.Option(help="auto, cpu or cuda (auto: cuda when torch sees a GPU).")] = "cpu",
     compile: Annotated[bool, typer.Option(help="torch.compile the adversary's rollout (~40 s once).")] = False,
+    adversary_dynamics: Annotated[str, typer.Option(
+        help="What the adversary's samples roll out: model (the system's own model) or a simulator the system "
+             "offers (quadrotor: mujoco, the 6-DoF MuJoCo quadrotor).")] = "model",
     record: Annotated[bool, typer.Option(help="Write the Rerun recording (safegil/recording.rrd).")] = True,
     repo_id: Annotated[str | None, typer.Option(help="Dataset repo id; default local/<system>_<method>.")] = None,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing dataset directory.")] = False,
@@ -205,7 +208,8 @@ def collect_command(
     """Collect demonstrations (paper Algorithm 1) into a LeRobot dataset: the expert's label is `action`."""
     collection = CollectionConfig(system=system, method=method, episodes=episodes, seed=seed, scene=scene,
                                   track=track, d_bar_max_fraction=d_bar_max, max_steps=max_steps,
-                                  batch_size=batch_size, device=device, compile=compile)
+                                  batch_size=batch_size, device=device, compile=compile,
+                                  adversary_dynamics=adversary_dynamics)
     hidden = int_list("--dagger-hidden", dagger_hidden)
     dagger = DaggerConfig(rounds=rounds, beta=beta, train_steps=dagger_steps, hidden_dims=hidden)
     dart = DartConfig(rounds=rounds, alpha=alpha, train_steps=dagger_steps, hidden_dims=hidden)

@@ -278,3 +278,181 @@ def dubins_command(
                f"over {report['n_states']:,} states; HJ {report['timings_s']['hj_solve_s']:.1f} s, "
                f"MPPI {report['timings_s']['mppi_s']:.1f} s")
     typer.echo(f"wrote {path}/verify.json, verify_slice.png, verify.rrd (open: safegil view {path})")
+
+
+DECISIVE_FRACTION = 0.25  # of the |w| bound: a first action at least this far from the center has a clear sign
+
+
+@dataclass(frozen=True)
+class FullOrderConfig:
+    """d* through the system's full-order simulator against d* through its model, and a cheap budget against
+    the paper's setting, both through the simulator (issue: the adversary on black-box dynamics)."""
+
+    out_dir: Path
+    system: str = "quadrotor"
+    dynamics: str = "mujoco"  # the full-order adversary dynamics the system offers
+    n_states: int = 500  # random free-space states of random training scenes
+    max_margin_m: float = 1.5  # states within this distance of a cylinder, where the disturbance can matter
+    paper: MPPIConfig | None = None  # None = the system's preset (quadrotor: N = 1000, H = 30, K = 100)
+    budget: MPPIConfig = field(default_factory=lambda: MPPIConfig(num_samples=200, horizon=20, top_k=20))
+    d_bar_fraction: float | None = None  # d_bar / u_bar; None = the preset's d_bar_max
+    seed: int = 0
+    overwrite: bool = False
+
+    def __post_init__(self) -> None:
+        from safegil_data.registry import system_names
+
+        if self.system not in system_names(tasks_only=True):
+            raise SafegilError(f"unknown system {self.system!r}; choose one of: "
+                               f"{', '.join(system_names(tasks_only=True))}")
+        if self.n_states < 1:
+            raise SafegilError(f"n_states={self.n_states} must be >= 1")
+        if not self.max_margin_m > 0:
+            raise SafegilError(f"max_margin_m={self.max_margin_m} must be > 0 m")
+        if self.d_bar_fraction is not None and not 0 < self.d_bar_fraction < 1:
+            raise SafegilError(f"d_bar={self.d_bar_fraction} x u_bar must be in (0, 1)")
+
+
+def _free_states(system, rng: np.random.Generator, n: int, max_margin_m: float):
+    """n (state, scene) pairs: a training scene each and a random state of it at margin in (0, max_margin_m]."""
+    scenes, states = [], []
+    while len(states) < n:
+        scene = system.sample_scene(rng)
+        one = SceneBatch.from_scenes([scene])
+        for _ in range(100):
+            x = system.sample_state(rng, scene).astype(np.float32)
+            if 0 < float(system.margin(torch.from_numpy(x)[None, None], one)[0, 0]) <= max_margin_m:
+                scenes.append(scene)
+                states.append(x)
+                break
+    return np.stack(states), scenes
+
+
+def _solve_all(adversary: MPPIAdversary, dynamics, x: torch.Tensor, scenes: SceneBatch, d_bar: torch.Tensor,
+               seeds: list[int], label: str) -> tuple[np.ndarray, float]:
+    """d* (n, nu) and w* (n, nu) of every state, in the adversary's own chunks, with a progress bar; and seconds."""
+    out, first, start = [], [], time.perf_counter()
+    block = adversary.chunk
+    with progress_bar(label, total=len(x), unit="states") as advance:
+        for lo in range(0, len(x), block):
+            hi = min(lo + block, len(x))
+            gens = [torch.Generator().manual_seed(s) for s in seeds[lo:hi]]
+            result = adversary.solve(dynamics.adversary_state(x[lo:hi]), scenes.index(slice(lo, hi)), d_bar[lo:hi],
+                                     generator=gens)
+            out.append(result.disturbance.cpu().numpy())
+            first.append(result.first_action.cpu().numpy())
+            advance(hi - lo)
+    return np.concatenate(out), np.concatenate(first), time.perf_counter() - start
+
+
+def _agreement(a: np.ndarray, b: np.ndarray, decisive: np.ndarray) -> dict:
+    """Sign agreement of d* (n, nu): per component, all components of a state, and on decisive components."""
+    same = np.sign(a) == np.sign(b)  # (n, nu)
+    return {"per_component": float(same.mean()), "all_components": float(same.all(axis=1).mean()),
+            "decisive_components": float(same[decisive].mean()) if decisive.any() else None}
+
+
+def run_full_order(config: FullOrderConfig) -> Path:
+    from safegil_data.registry import make_system
+
+    system = make_system(config.system)
+    choices = system.adversary_dynamics()
+    if config.dynamics not in choices or config.dynamics == "model":
+        offered = [n for n in choices if n != "model"]
+        raise SafegilError(f"system {config.system!r} offers no full-order adversary dynamics {config.dynamics!r}; "
+                           f"offered: {', '.join(offered) or 'none'}")
+    paper = config.paper or system.preset.adversary
+    fraction = system.preset.d_bar_max_fraction if config.d_bar_fraction is None else config.d_bar_fraction
+    with staged_output(config.out_dir, overwrite=config.overwrite) as stage:
+        from safegil_data.outputs import to_jsonable
+
+        write_json(stage / "config.json", {**to_jsonable(config), "paper": paper.to_dict(), "d_bar_fraction": fraction})
+        state_ss, noise_ss, budget_ss = np.random.SeedSequence(config.seed).spawn(3)
+        states, scene_list = _free_states(system, np.random.default_rng(state_ss), config.n_states,
+                                          config.max_margin_m)
+        x = torch.from_numpy(states)  # (n, nx)
+        scenes = SceneBatch.from_scenes(scene_list)
+        d_bar = (fraction * system.u_half_range).expand(len(x), -1).contiguous()  # (n, nu)
+        noise_seeds = [int(s) for s in noise_ss.generate_state(len(x), np.uint32)]
+        budget_seeds = [int(s) for s in budget_ss.generate_state(len(x), np.uint32)]
+        full = choices[config.dynamics]()
+        runs = {}
+        # The model runs are cheap: a second noise draw of the paper setting is the sampling-noise ceiling of any
+        # comparison between independent draws, and the budget in the model predicts the simulator's.
+        for name, dynamics, mppi, seeds in (("model_paper", system, paper, noise_seeds),
+                                            ("model_paper_redraw", system, paper, budget_seeds),
+                                            ("model_budget", system, config.budget, budget_seeds),
+                                            ("full_paper", full, paper, noise_seeds),
+                                            ("full_budget", full, config.budget, budget_seeds)):
+            adversary = MPPIAdversary(dynamics, mppi)
+            runs[name] = _solve_all(adversary, dynamics, x, scenes, d_bar, seeds,
+                                    f"d* {name.replace('_', ' ')} (N={mppi.num_samples}, H={mppi.horizon})")
+        # A component is decisive where the paper solution pushes clearly (|w*| >= a quarter of its bound):
+        # near the center the sign of w* is a coin flip of the sampling, as a zero HJ gradient is for Dubins.
+        bound = (system.u_half_range - d_bar).numpy()  # (n, nu)
+        decisive = np.abs(runs["full_paper"][1] - system.u_center.numpy()) >= DECISIVE_FRACTION * bound  # (n, nu)
+        margins = system.margin(x[:, None], scenes)[:, 0].numpy()  # (n,)
+        pairs = {"full_vs_model": ("full_paper", "model_paper"), "budget_vs_paper": ("full_budget", "full_paper"),
+                 "model_budget_vs_model_paper": ("model_budget", "model_paper"),
+                 "paper_vs_paper_redraw_model": ("model_paper_redraw", "model_paper")}
+
+        def compare(rows: np.ndarray) -> dict:
+            return {key: _agreement(runs[a][0][rows], runs[b][0][rows], decisive[rows])
+                    for key, (a, b) in pairs.items()}
+
+        bands = [(0.0, 0.5), (0.5, 1.0), (1.0, config.max_margin_m)]
+        per_band = [{"margin_m": [lo, hi], "n_states": int(((margins > lo) & (margins <= hi)).sum()),
+                     **compare((margins > lo) & (margins <= hi))}
+                    for lo, hi in bands if ((margins > lo) & (margins <= hi)).any()]
+        overall = compare(np.ones(len(x), bool))
+        steps = full.rollout.controller.physics_steps_per_command
+        report = {
+            "system": config.system, "dynamics": full.describe(), "n_states": len(x),
+            "agreement_full_vs_model": overall["full_vs_model"]["per_component"],
+            "agreement_budget_vs_paper": overall["budget_vs_paper"]["per_component"],
+            "agreement": overall, "decisive_fraction_of_bound": DECISIVE_FRACTION,
+            "decisive_components": int(decisive.sum()), "by_margin": per_band,
+            "paper_setting": paper.to_dict(), "budget_setting": config.budget.to_dict(), "d_bar": d_bar[0].tolist(),
+            "seconds": {name: seconds for name, (_, _, seconds) in runs.items()},
+            "full_order_sample_physics_steps_per_s": {
+                name: len(x) * mppi.num_samples * mppi.horizon * steps / runs[name][2]
+                for name, mppi in (("full_paper", paper), ("full_budget", config.budget))},
+            "target": 0.8,
+        }
+        np.savez(stage / "states.npz", states=states, margin_m=margins,
+                 **{f"d_{name}": d for name, (d, _, _) in runs.items()},
+                 **{f"w_{name}": w for name, (_, w, _) in runs.items()})
+        write_json(stage / "verify_full_order.json", report)
+        full.rollout.close()
+    return config.out_dir
+
+
+@cli.command("full-order")
+@one_line_errors
+def full_order_command(
+    out: Annotated[Path, typer.Option("--out", help="Output directory (verify_full_order.json, states.npz).")],
+    system: Annotated[str, typer.Option(help="A system with a full-order simulator.")] = "quadrotor",
+    dynamics: Annotated[str, typer.Option(help="Its full-order adversary dynamics.")] = "mujoco",
+    n_states: Annotated[int, typer.Option(help="Random free-space states (one training scene each).")] = 500,
+    max_margin: Annotated[float, typer.Option(help="Largest margin (m) of a sampled state.")] = 1.5,
+    budget_samples: Annotated[int, typer.Option(help="Budget setting: samples N.")] = 200,
+    budget_horizon: Annotated[int, typer.Option(help="Budget setting: horizon H, steps.")] = 20,
+    budget_top_k: Annotated[int, typer.Option(help="Budget setting: top K.")] = 20,
+    seed: Annotated[int, typer.Option(help="Seed of states, scenes and sampling noise.")] = 0,
+    overwrite: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
+) -> None:
+    """d* through the full-order simulator vs the model, and a cheap budget vs the paper's N, H, K."""
+    config = FullOrderConfig(out_dir=out, system=system, dynamics=dynamics, n_states=n_states,
+                             max_margin_m=max_margin,
+                             budget=MPPIConfig(num_samples=budget_samples, horizon=budget_horizon, top_k=budget_top_k),
+                             seed=seed, overwrite=overwrite)
+    path = run_full_order(config)
+    report = json.loads((path / "verify_full_order.json").read_text())
+    a = report["agreement"]
+    typer.echo(f"sign agreement over {report['n_states']} states (decisive components): full-order vs model "
+               f"{a['full_vs_model']['per_component']:.1%} ({a['full_vs_model']['decisive_components']:.1%}), "
+               f"budget vs paper setting {a['budget_vs_paper']['per_component']:.1%} "
+               f"({a['budget_vs_paper']['decisive_components']:.1%}); the paper setting against a second noise draw "
+               f"(model): {a['paper_vs_paper_redraw_model']['per_component']:.1%}; target 80 %; "
+               f"{sum(report['seconds'].values()):.0f} s")
+    typer.echo(f"wrote {path}/verify_full_order.json")

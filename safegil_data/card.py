@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from safegil_data.injectors import injector_class
 from safegil_data.methods import method_info
 from safegil_data.systems.task import TaskSystem
 
@@ -13,6 +14,8 @@ def write_card(root: Path, repo_id: str, system: TaskSystem, resolved, summary: 
     config = resolved.config
     t = summary["terminations"]
     info = method_info(config.method)
+    injector = injector_class(config.method)
+    uses_adversary = injector is not None and injector.uses_adversary
     description = info.description
     tags = list(dict.fromkeys(["LeRobot", "safegil", "mpc-safegil", "imitation-learning", "safety", system.name,
                                config.method]))  # each once: the method may be mpc-safegil itself
@@ -22,7 +25,8 @@ def write_card(root: Path, repo_id: str, system: TaskSystem, resolved, summary: 
     hyper = {
         "system": system.name, "method": config.method, "episodes": config.episodes, "seed": config.seed,
         "d_bar_max_fraction_of_u_bar": resolved.d_bar_max_fraction,
-        "adversary_mppi": resolved.adversary.to_dict() if config.method == "mpc-safegil" else None,
+        "adversary_mppi": resolved.adversary.to_dict() if uses_adversary else None,
+        **({"adversary_dynamics": config.adversary_dynamics} if uses_adversary else {}),
         "expert_mpc": resolved.expert.__dict__, "max_steps": resolved.max_steps,
         "scene": "fixed: " + str(config.scene) if config.scene else "sampled per episode",
         **({"track": system.describe()["track"]} if hasattr(system, "track") else {}),

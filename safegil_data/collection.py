@@ -47,6 +47,7 @@ class CollectionConfig:
     batch_size: int = 128  # episodes simulated side by side
     device: str = "cpu"
     compile: bool = False  # torch.compile the adversary's rollout
+    adversary_dynamics: str = "model"  # what the adversary rolls out: the system's model, or its simulator (mujoco)
 
     def __post_init__(self) -> None:
         system = self.make_system()  # validates the name (and that only the racecar gets a track)
@@ -67,6 +68,13 @@ class CollectionConfig:
         if self.batch_size < 1:
             raise SafegilError(f"batch_size={self.batch_size} must be >= 1")
         object.__setattr__(self, "device", check_device(self.device))  # the resolved name is recorded
+        choices = system.adversary_dynamics()
+        if self.adversary_dynamics not in choices:
+            raise SafegilError(f"adversary dynamics {self.adversary_dynamics!r} is not offered by system "
+                               f"{self.system!r}; choose one of: {', '.join(choices)}")
+        if self.compile and self.adversary_dynamics != "model":
+            raise SafegilError(f"--compile compiles a torch model's rollout; adversary dynamics "
+                               f"{self.adversary_dynamics!r} is a simulator: drop --compile")
         if self.scene is not None:
             if not system.scene_suites:
                 raise SafegilError(f"system {self.system!r} drives on a track: pass --track FILE, not --scene")
@@ -167,7 +175,8 @@ def collect(config: CollectionConfig, on_episode: Callable[[Episode], None] | No
     fixed_scene = load_scene(config.scene) if config.scene is not None else None
     device = torch.device(config.device)
     d_bar_max = resolved.d_bar_max_fraction * system.u_half_range  # (nu,)
-    options = {"mppi": resolved.adversary, "compile": config.compile}  # used by injectors that take the adversary
+    options = {"mppi": resolved.adversary, "compile": config.compile,  # used by injectors that take the adversary
+               "dynamics": system.adversary_dynamics()[config.adversary_dynamics]}
     injector = make_injector("none" if actor is not None else config.method, system, d_bar_max, device, **options)
     expert = system.make_expert(resolved.expert, device)
     seeds = episode_seeds(config.seed, config.episodes)

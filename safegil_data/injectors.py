@@ -7,13 +7,13 @@ each episode's own generator, so an episode's data never depends on which episod
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import torch
 
 from safegil_data.errors import SafegilError
 from safegil_data.methods import MethodInfo, register_method
-from safegil_data.mppi import MPPIAdversary, MPPIConfig, shift_warm_start
+from safegil_data.mppi import MPPIAdversary, MPPIConfig, RolloutModel, shift_warm_start
 from safegil_data.scenes import SceneBatch
 from safegil_data.systems.base import System
 
@@ -38,7 +38,7 @@ def injector_names() -> list[str]:
 
 class Injector(ABC):
     name: str
-    uses_adversary = False  # takes the MPPI adversary's options (mppi=..., compile=...)
+    uses_adversary = False  # takes the MPPI adversary's options (mppi=..., compile=..., dynamics=...)
 
     def __init__(self, system: System, d_bar_max: torch.Tensor, device: torch.device | str = "cpu") -> None:
         self.system = system
@@ -101,14 +101,17 @@ class MPCSafeGILInjector(Injector):
 
     uses_adversary = True
 
-    def __init__(self, system, d_bar_max, device="cpu", *, mppi: MPPIConfig, compile: bool = False) -> None:
+    def __init__(self, system, d_bar_max, device="cpu", *, mppi: MPPIConfig, compile: bool = False,
+                 dynamics: Callable[[], RolloutModel] | None = None) -> None:
         super().__init__(system, d_bar_max, device)
-        self.adversary = MPPIAdversary(system, mppi, device=device, compile=compile)
+        self.dynamics = system if dynamics is None else dynamics()  # what the N samples are rolled out through
+        self.adversary = MPPIAdversary(self.dynamics, mppi, device=device, compile=compile)
 
     def disturb(self, x, scenes, generators, state):
         fraction = self._uniform(generators, 1)  # (B, 1) one draw per episode and step
         d_bar = fraction * self.d_bar_max  # (B, nu)
-        result = self.adversary.solve(x, scenes, d_bar, generator=list(generators), warm_start=state)
+        result = self.adversary.solve(self.dynamics.adversary_state(x), scenes, d_bar, generator=list(generators),
+                                      warm_start=state)
         return result.disturbance, d_bar, shift_warm_start(result.sequence)
 
 

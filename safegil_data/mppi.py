@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
+from typing import Protocol
 
 import torch
 
@@ -56,6 +57,21 @@ class AdversaryResult:
 Generators = torch.Generator | Sequence[torch.Generator]
 
 
+class RolloutModel(Protocol):
+    """What the adversary rolls out: a System (its own model), or a black-box simulator (``worlds``)."""
+
+    nx: int  # width of the state the samples start from
+    nu: int
+    control_names: tuple[str, ...]
+    u_center: torch.Tensor  # (nu,)
+    u_half_range: torch.Tensor  # (nu,)
+    state_dtype: torch.dtype
+    chunk_sample_steps: int | None  # sample-steps per chunk of states; None = the device's default
+
+    def min_margin_along(self, x0: torch.Tensor, controls: torch.Tensor, scenes: SceneBatch) -> torch.Tensor:
+        """x0 (B, nx), controls (B, N, H, nu) -> (B, N) min over k in {0..H} of l(x_k)."""
+
+
 class MPPIAdversary:
     """Solves B states at once: one (B, N, H) batched rollout per call, no Python loop over states.
 
@@ -69,15 +85,20 @@ class MPPIAdversary:
     after a one-off compilation of tens of seconds): worth it for long runs, not for a few calls.
     """
 
-    def __init__(self, system: System, config: MPPIConfig, device: torch.device | str = "cpu", *,
+    def __init__(self, system: System | RolloutModel, config: MPPIConfig, device: torch.device | str = "cpu", *,
                  compile: bool = False) -> None:
-        self.system = system
+        self.system = system  # the rollout model: a System or a black-box simulator
         self.config = config
         self.device = torch.device(device)
         self.center = system.u_center.to(self.device)  # (nu,)
         self.half_range = system.u_half_range.to(self.device)  # (nu,)
-        budget = 2**26 if self.device.type == "cuda" else 2**18  # sample-steps per chunk (cache-sized on CPU)
+        self.state_dtype = system.state_dtype
+        # Sample-steps per chunk: cache-sized for a torch model on a CPU, unless the rollout model says otherwise.
+        budget = system.chunk_sample_steps or (2**26 if self.device.type == "cuda" else 2**18)
         self.chunk = config.chunk_states or max(1, budget // (config.num_samples * config.horizon))
+        if compile and not isinstance(system, System):
+            raise SafegilError(f"compile=True compiles a torch model's rollout; {type(system).__name__} is a "
+                               "simulator: use it without compile")
         self.compiled = compile
         self._values = torch.compile(self._sample_values, dynamic=False) if compile else self._sample_values
 
@@ -153,7 +174,7 @@ class MPPIAdversary:
 
     def _validate(self, x0: torch.Tensor, d_bar: torch.Tensor | float) -> tuple[torch.Tensor, torch.Tensor]:
         nx, nu = self.system.nx, self.system.nu
-        x0 = torch.as_tensor(x0, dtype=torch.float32, device=self.device)
+        x0 = torch.as_tensor(x0, dtype=self.state_dtype, device=self.device)
         if x0.ndim != 2 or x0.shape[1] != nx:
             raise SafegilError(f"states must have shape (B, {nx}), got {tuple(x0.shape)}")
         if not bool(torch.isfinite(x0).all()):

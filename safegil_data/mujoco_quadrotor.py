@@ -78,6 +78,71 @@ def _euler(quat: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return roll, pitch, yaw
 
 
+_MIX = np.array([[1.0] * 4, [y for _, y, _ in ROTORS], [-x for x, _, _ in ROTORS],
+                 [s * YAW_TORQUE_PER_N for _, _, s in ROTORS]])  # rotor thrusts -> (T, tau_x, tau_y, tau_z)
+_UNMIX = np.linalg.inv(_MIX)
+
+
+def cascade_thrusts(qpos: np.ndarray, qvel: np.ndarray, command: np.ndarray) -> np.ndarray:
+    """The onboard cascade: qpos (M, 7), qvel (M, 6) of each free body, command (M, 2) roll, pitch (rad) ->
+    rotor thrusts (M, 4) in N. Altitude hold at the flight height, attitude PD, yaw held at 0."""
+    roll, pitch, yaw = _euler(qpos[:, 3:7])
+    rates = qvel[:, 3:6]  # body-frame angular velocity of each free joint
+    ixx, iyy, izz = INERTIA_KG_M2
+    kp_a, kd_a = ATTITUDE_WN**2, 2 * ATTITUDE_ZETA * ATTITUDE_WN
+    kp_z, kd_z = ALTITUDE_WN**2, 2 * ALTITUDE_ZETA * ALTITUDE_WN
+    kp_y, kd_y = YAW_WN**2, 2 * YAW_ZETA * YAW_WN
+    accel_z = kp_z * (FLIGHT_HEIGHT_M - qpos[:, 2]) - kd_z * qvel[:, 2]
+    thrust = MASS_KG * (GRAVITY_M_S2 + accel_z) / np.clip(np.cos(roll) * np.cos(pitch), 0.5, 1.0)
+    tau = np.stack((ixx * (kp_a * (command[:, 0] - roll) - kd_a * rates[:, 0]),
+                    iyy * (kp_a * (command[:, 1] - pitch) - kd_a * rates[:, 1]),
+                    izz * (kp_y * (0.0 - yaw) - kd_y * rates[:, 2])), axis=1)
+    wrench = np.concatenate((thrust[:, None], tau), axis=1)  # (M, 4)
+    return np.clip(wrench @ _UNMIX.T, 0.0, MAX_ROTOR_THRUST_N)  # (M, 4)
+
+
+class CascadeController:
+    """``cascade_thrusts`` on full physics states of the one-quadrotor model, updated every physics step."""
+
+    physics_steps_per_update = 1  # the onboard loops run at the physics rate
+
+    def __init__(self, dt_s: float, layout: dict[str, slice]) -> None:
+        self.physics_steps_per_command = max(1, round(dt_s / PHYSICS_DT_S))
+        self.qpos, self.qvel = layout["qpos"], layout["qvel"]
+
+    def __call__(self, state: np.ndarray, command: np.ndarray) -> np.ndarray:
+        return cascade_thrusts(state[:, self.qpos], state[:, self.qvel], command)  # (M, 4)
+
+
+def full_order_dynamics(system: PlanarQuadrotor, nthread: int | None = None):
+    """The 6-DoF quadrotor as the adversary's black box: one quadrotor, no scene geometry (the margin is the
+    distance to the scene's cylinders, as for the 4D model), so one model serves every scene."""
+    import mujoco
+
+    from safegil_data.worlds.mujoco_rollout import MujocoDynamics, state_layout
+
+    model = mujoco.MjModel.from_xml_string(quadrotor_mjcf(Scene((), name="free_flight"), 1))
+    layout = state_layout(model)
+    qpos, qvel = layout["qpos"], layout["qvel"]
+    nstate = mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+
+    def margin(states: torch.Tensor, scenes: SceneBatch) -> torch.Tensor:
+        return system.margin(states[..., qpos][..., 0:2].float(), scenes)  # (B, ...) planar, as l(x) of the task
+
+    def lift(x: torch.Tensor) -> torch.Tensor:
+        """(px, py, vx, vy) -> level flight at the flight height, no rotation: where the 4D model's state lies."""
+        full = torch.zeros(x.shape[0], nstate, dtype=torch.float64)  # (B, nstate)
+        full[:, qpos.start + 0:qpos.start + 2] = x[:, 0:2].double().cpu()
+        full[:, qpos.start + 2] = FLIGHT_HEIGHT_M
+        full[:, qpos.start + 3] = 1.0  # unit quaternion
+        full[:, qvel.start + 0:qvel.start + 2] = x[:, 2:4].double().cpu()
+        return full
+
+    return MujocoDynamics("quadrotor_6dof", model, CascadeController(system.dt, layout),
+                          control_names=system.control_names, u_low=system.u_low, u_high=system.u_high,
+                          margin=margin, lift=lift, nthread=nthread)
+
+
 class MujocoQuadrotorPlant:
     """B quadrotors in one model. ``step`` runs the inner loops for one 15 Hz command; ``sense`` reads noisy
     ToF ranges, noisy velocity and contacts. The returned state is the planar (px, py, vx, vy) of each body."""
@@ -92,9 +157,6 @@ class MujocoQuadrotorPlant:
         self.rng = np.random.default_rng(seed)
         self.quad_geoms = np.array([mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, f"quad_{b}")
                                     for b in range(batch)])
-        mix = np.array([[1.0] * 4, [y for _, y, _ in ROTORS], [-x for x, _, _ in ROTORS],
-                        [s * YAW_TORQUE_PER_N for _, _, s in ROTORS]])  # rotor thrusts -> (T, tau_x, tau_y, tau_z)
-        self.unmix = np.linalg.inv(mix)
         self.command = np.zeros((batch, 2))  # roll, pitch (rad) per quadrotor
         self.directions = np.array([[math.cos(a), math.sin(a), 0.0]
                                     for a in np.arange(TOF_RAYS) * 2 * math.pi / TOF_RAYS])
@@ -118,20 +180,7 @@ class MujocoQuadrotorPlant:
         self.mujoco.mj_forward(self.model, self.data)
 
     def _inner_loop(self) -> None:
-        qpos, qvel = self._qpos(), self._qvel()
-        roll, pitch, yaw = _euler(qpos[:, 3:7])
-        rates = qvel[:, 3:6]  # body-frame angular velocity of each free joint
-        ixx, iyy, izz = INERTIA_KG_M2
-        kp_a, kd_a = ATTITUDE_WN**2, 2 * ATTITUDE_ZETA * ATTITUDE_WN
-        kp_z, kd_z = ALTITUDE_WN**2, 2 * ALTITUDE_ZETA * ALTITUDE_WN
-        kp_y, kd_y = YAW_WN**2, 2 * YAW_ZETA * YAW_WN
-        accel_z = kp_z * (FLIGHT_HEIGHT_M - qpos[:, 2]) - kd_z * qvel[:, 2]
-        thrust = MASS_KG * (GRAVITY_M_S2 + accel_z) / np.clip(np.cos(roll) * np.cos(pitch), 0.5, 1.0)
-        tau = np.stack((ixx * (kp_a * (self.command[:, 0] - roll) - kd_a * rates[:, 0]),
-                        iyy * (kp_a * (self.command[:, 1] - pitch) - kd_a * rates[:, 1]),
-                        izz * (kp_y * (0.0 - yaw) - kd_y * rates[:, 2])), axis=1)
-        wrench = np.concatenate((thrust[:, None], tau), axis=1)  # (B, 4)
-        rotor = np.clip(wrench @ self.unmix.T, 0.0, MAX_ROTOR_THRUST_N)  # (B, 4)
+        rotor = cascade_thrusts(self._qpos(), self._qvel(), self.command)  # (B, 4)
         rotor[self.collided] = 0.0
         self.data.ctrl[:] = rotor.ravel()
 

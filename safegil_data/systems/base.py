@@ -22,6 +22,8 @@ class System(ABC):
     state_names: ClassVar[tuple[str, ...]]
     control_names: ClassVar[tuple[str, ...]]
     dt: float  # s, one control step
+    state_dtype = torch.float32  # what the adversary's samples start from (a simulator may need float64)
+    chunk_sample_steps: int | None = None  # the adversary's sample-steps per chunk; None = the device's default
 
     def __init__(self, u_low: torch.Tensor, u_high: torch.Tensor) -> None:
         u_low = torch.as_tensor(u_low, dtype=torch.float32).reshape(-1)
@@ -76,6 +78,10 @@ class System(ABC):
         for k in range(controls.shape[1]):
             states.append(self.step(states[-1], controls[:, k]))  # (B, nx)
         return torch.stack(states, dim=1)  # (B, T + 1, nx)
+
+    def adversary_state(self, x: torch.Tensor) -> torch.Tensor:
+        """The state the adversary's samples start from, given the task state x (B, nx): x itself for a model."""
+        return x
 
     def clip_control(self, u: torch.Tensor) -> torch.Tensor:
         return torch.maximum(torch.minimum(u, self.u_high.to(u.device)), self.u_low.to(u.device))

@@ -121,6 +121,13 @@ class PlanarQuadrotor(TaskSystem):
                 return np.array([0.0, y, self.start_speed_m_s, 0.0], np.float32)
         raise RuntimeError("no clear start on the line px = 0")  # pragma: no cover - needs a wall of cylinders
 
+    def sample_state(self, rng: np.random.Generator, scene: Scene) -> np.ndarray:
+        """Position uniform over px in [0, 4.5] m and the arena's py; speed U(0, 1.5) m/s within 60 degrees of +x."""
+        (_, _), (y0, y1) = scene.bounds or self.grid.bounds
+        speed, heading = rng.uniform(0.0, 1.5), rng.uniform(-math.pi / 3, math.pi / 3)
+        return np.array([rng.uniform(0.0, MARK_X_M + 0.5), rng.uniform(y0, y1), speed * math.cos(heading),
+                         speed * math.sin(heading)], np.float32)
+
     def evaluation_starts(self, scene: Scene, count: int) -> np.ndarray:
         low, high = scene.extra.get("start_y_range", (0.5, 4.5))
         starts = np.zeros((count, self.nx), np.float32)
@@ -135,6 +142,16 @@ class PlanarQuadrotor(TaskSystem):
         from safegil_data.mujoco_quadrotor import MujocoQuadrotorPlant
 
         return MujocoQuadrotorPlant(self, scene, batch, seed=seed)
+
+    def adversary_dynamics(self):
+        """Adds "mujoco": the 6-DoF quadrotor (rotor thrusts, attitude and altitude loops) through mujoco.rollout."""
+
+        def full_order():
+            from safegil_data.mujoco_quadrotor import full_order_dynamics
+
+            return full_order_dynamics(self)
+
+        return {**super().adversary_dynamics(), "mujoco": full_order}
 
     def suite_starts(self, scene: Scene, count: int, rng: np.random.Generator) -> np.ndarray:
         """Training-distribution starts: in a random scene an equally spaced start can lie inside a cylinder."""

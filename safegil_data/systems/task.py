@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from abc import abstractmethod
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import ClassVar
 
@@ -80,6 +81,11 @@ class TaskSystem(System):
 
         return SamplingMPCExpert(self, config, device)
 
+    def adversary_dynamics(self) -> dict[str, Callable[[], object]]:
+        """What the adversary can roll out, by name (``--adversary-dynamics``), each built on demand: "model" is
+        this system's own model; a system with a full-order simulator adds it (a ``safegil_data.mppi.RolloutModel``)."""
+        return {"model": lambda: self}
+
     def mujoco_plant(self, scene: Scene, batch: int, seed: int = 0):
         """What ``--dynamics mujoco`` evaluates: by default this model's dynamics inside a MuJoCo scene (MuJoCo's
         rangefinders and contacts replace the analytic rays and margin's sign)."""
@@ -112,6 +118,10 @@ class TaskSystem(System):
     @abstractmethod
     def sample_start(self, rng: np.random.Generator, scene: Scene) -> np.ndarray:
         """(nx,) a start state outside the failure set of ``scene``."""
+
+    def sample_state(self, rng: np.random.Generator, scene: Scene) -> np.ndarray:
+        """A random state anywhere in the scene's arena (free or not), for checks of the adversary."""
+        raise NotImplementedError(f"{self.name} draws no random states")
 
     @abstractmethod
     def goal_of(self, scene: Scene) -> np.ndarray:

@@ -68,14 +68,20 @@ def test_verify_bad_inputs_are_one_line_errors(tmp_path):
 def test_bench_writes_rows_against_pytorch_mppi(tmp_path):
     out = tmp_path / "bench"
     result = invoke("bench", "mppi", "--out", str(out), "--batches", "1,3", "--samples", "64", "--horizon", "5",
-                    "--min-time", "0.01", "--variants", "eager", "--devices", "cpu")
+                    "--min-time", "0.01", "--variants", "eager,step-loop", "--devices", "cpu", "--mujoco-batches", "2")
     assert result.exit_code == 0, result.output
-    rows = json.loads((out / "bench_mppi.json").read_text())["rows"]
-    assert [r["batch"] for r in rows] == [1, 3]
+    report = json.loads((out / "bench_mppi.json").read_text())
+    rows = report["rows"]
+    assert [(r["batch"], r["variant"]) for r in rows] == [(1, "eager"), (1, "step-loop"), (3, "eager"),
+                                                          (3, "step-loop")]
     for row in rows:
         assert row["safegil_states_per_s"] > 0 and row["pytorch_mppi_states_per_s"] > 0
         assert row["speedup"] == pytest.approx(row["safegil_states_per_s"] / row["pytorch_mppi_states_per_s"])
-    assert "| cpu | eager | 3 |" in result.output
+    assert "| cpu | eager | 3 |" in result.output and "| cpu | step-loop | 3 |" in result.output
+    (mujoco,) = report["mujoco_rows"]
+    assert mujoco["batch"] == 2 and mujoco["raw_rollout_steps_per_s"] > 0
+    assert mujoco["physics_steps_per_s"] == pytest.approx(mujoco["sample_steps_per_s"] * 33)
+    assert "6-DoF MuJoCo quadrotor" in result.output
 
 
 def test_bench_bad_batches(tmp_path):

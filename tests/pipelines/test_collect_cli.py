@@ -96,3 +96,25 @@ def test_inspect_rejects_a_directory_that_is_no_dataset(tmp_path):
 def test_view_finds_the_collection_recording(pair):
     result = invoke("view", pair / "none", "--no-spawn")
     assert result.exit_code == 0 and "recording.rrd" in result.output
+
+
+def test_full_order_adversary_collection_is_recorded_reproducible_and_in_the_loop(tmp_path):
+    """--adversary-dynamics mujoco: the N samples go through the 6-DoF quadrotor; same seed, same frames."""
+    pytest.importorskip("mujoco")
+    base = ["collect", "--system", "quadrotor", "--method", "mpc-safegil", "--episodes", "2", "--max-steps", "25",
+            "--samples", "16", "--horizon", "5", "--top-k", "4", "--no-record"]
+    for name, dynamics in (("full", "mujoco"), ("again", "mujoco"), ("model", "model")):
+        result = invoke(*base, "--adversary-dynamics", dynamics, "--out", tmp_path / name)
+        assert result.exit_code == 0, result.output
+    config = json.loads((tmp_path / "full" / "safegil" / "config.json").read_text())
+    assert config["config"]["adversary_dynamics"] == "mujoco"
+    assert '"adversary_dynamics": "mujoco"' in (tmp_path / "full" / "README.md").read_text()
+
+    def frames(name):
+        return pd.concat(pd.read_parquet(p) for p in sorted((tmp_path / name / "data").rglob("*.parquet")))
+
+    full, again, model = frames("full"), frames("again"), frames("model")
+    assert full.equals(again)
+    # Same seeds, same expert: the rollouts start alike, and the simulator's d* differs from the model's somewhere.
+    assert full["observation.state"].iloc[0].tolist() == model["observation.state"].iloc[0].tolist()
+    assert not all((a == b).all() for a, b in zip(full["disturbance"], model["disturbance"], strict=False))

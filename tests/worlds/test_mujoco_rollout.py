@@ -1,0 +1,111 @@
+"""The MuJoCo black box behind the adversary: the 6-DoF quadrotor rolled out by mujoco.rollout.
+
+Oracles: the kernel's closed loop equals the evaluation plant's own step loop; B states at once equal one at a
+time; a fixed seed gives the same d*; and where the geometry leaves no doubt, the full-order adversary pushes
+the way the 4D model's does.
+"""
+
+import numpy as np
+import pytest
+import torch
+
+pytest.importorskip("mujoco")
+
+from safegil_data.mppi import MPPIAdversary, MPPIConfig  # noqa: E402
+from safegil_data.registry import make_system  # noqa: E402
+from safegil_data.scenes import Obstacle, Scene, SceneBatch  # noqa: E402
+from safegil_data.worlds.mujoco_rollout import MujocoRollout  # noqa: E402
+
+FAR = Scene((Obstacle(30.0, 30.0, 0.5),), name="far")
+AHEAD = Scene((Obstacle(2.0, 2.5, 0.5),), name="ahead")
+
+
+@pytest.fixture(scope="module")
+def quadrotor():
+    return make_system("quadrotor")
+
+
+@pytest.fixture(scope="module")
+def full(quadrotor):
+    dynamics = quadrotor.adversary_dynamics()["mujoco"]()
+    yield dynamics
+    dynamics.rollout.close()
+
+
+def test_the_closed_loop_equals_the_plants_step_loop(quadrotor, full):
+    from safegil_data.mujoco_quadrotor import MujocoQuadrotorPlant
+
+    x = torch.tensor([[0.0, 2.5, 1.0, 0.0], [0.5, 1.0, 0.5, -0.3], [1.0, 4.0, 0.0, 0.8]])
+    commands = (torch.rand(3, 12, 2, generator=torch.Generator().manual_seed(0)) - 0.5) * 0.3  # rad
+    plant = MujocoQuadrotorPlant(quadrotor, FAR, 3)
+    plant.reset(x.numpy())
+    expected = np.stack([plant.step(x, commands[:, k], torch.arange(3)).numpy() for k in range(12)], axis=1)
+    states = full.rollout.run(full.adversary_state(x).numpy(), commands.double().numpy())  # (3, 12, nstate)
+    planar = states[:, :, [1, 2, 8, 9]]  # px, py, vx, vy of the free joint
+    assert np.abs(planar - expected).max() < 1e-6  # the plant returns float32 states: rounding only
+
+
+def test_the_full_order_body_lags_the_4d_model_but_stays_close(quadrotor, full):
+    x = torch.tensor([[0.0, 2.5, 1.0, 0.0]])
+    commands = torch.full((1, 15, 2), 0.1)  # 1 s of a constant tilt
+    model = quadrotor.rollout(x, commands)[:, 1:]  # (1, 15, 4)
+    states = torch.from_numpy(full.rollout.run(full.adversary_state(x).numpy(), commands.double().numpy()))
+    gap = (states[..., [1, 2, 8, 9]].float() - model).abs().amax()
+    assert 0.005 < gap < 0.15  # the attitude loop's lag is real (not the same model) but small
+
+
+def test_min_margin_along_batched_equals_one_state_at_a_time(quadrotor, full):
+    x = torch.tensor([[0.5, 2.0, 1.0, 0.2], [1.0, 3.0, 0.8, -0.4], [0.0, 2.5, 1.2, 0.0]])
+    scenes = SceneBatch.from_scenes([AHEAD, FAR, AHEAD])
+    controls = (torch.rand(3, 6, 5, 2, generator=torch.Generator().manual_seed(1)) - 0.5) * 0.3
+    together = full.min_margin_along(full.adversary_state(x), controls, scenes)  # (3, 6)
+    alone = torch.cat([full.min_margin_along(full.adversary_state(x[i:i + 1]), controls[i:i + 1],
+                                             scenes.index(slice(i, i + 1))) for i in range(3)])
+    assert together.shape == (3, 6)
+    assert torch.equal(together, alone)
+    assert bool((together <= quadrotor.margin(x[:, None], scenes)).all())  # the current state is included
+
+
+def test_a_fixed_seed_gives_the_same_disturbance_and_each_state_its_own_stream(full):
+    adversary = MPPIAdversary(full, MPPIConfig(num_samples=24, horizon=6, top_k=4))
+    x = full.adversary_state(torch.tensor([[1.0, 2.2, 1.0, 0.0], [0.8, 3.0, 1.0, 0.1]]))
+    scenes = SceneBatch.from_scenes([AHEAD, AHEAD])
+
+    def solve(states, rows, seeds):
+        return adversary.solve(states, scenes.index(rows), 0.08,
+                               generator=[torch.Generator().manual_seed(s) for s in seeds])
+
+    first, again = solve(x, slice(0, 2), (3, 4)), solve(x, slice(0, 2), (3, 4))
+    assert torch.equal(first.disturbance, again.disturbance) and torch.equal(first.sequence, again.sequence)
+    alone = solve(x[1:], slice(1, 2), (4,))
+    assert torch.equal(alone.sequence[0], first.sequence[1])
+
+
+def test_heading_at_a_cylinder_both_adversaries_push_into_it(quadrotor, full):
+    # Flying at +x just below a cylinder's center line: the worst push is up (+y: vy' = -g tan(roll), so a
+    # negative roll) and forward (+x: positive pitch); the full-order world must find the same.
+    x = torch.tensor([[1.0, 2.2, 1.0, 0.0]])
+    scenes = SceneBatch.from_scenes([AHEAD])
+    config = MPPIConfig(num_samples=200, horizon=15, top_k=20)
+    gens = [torch.Generator().manual_seed(0)]
+    model = MPPIAdversary(quadrotor, config).solve(x, scenes, 0.08, generator=gens).disturbance
+    gens = [torch.Generator().manual_seed(0)]
+    simulated = MPPIAdversary(full, config).solve(full.adversary_state(x), scenes, 0.08, generator=gens).disturbance
+    assert torch.equal(torch.sign(model), torch.tensor([[-1.0, 1.0]]))
+    assert torch.equal(torch.sign(simulated), torch.sign(model))
+
+
+def test_a_controller_hold_that_does_not_divide_a_command_is_refused(full):
+    class Odd:
+        physics_steps_per_command, physics_steps_per_update = 33, 2
+
+        def __call__(self, state, command):  # pragma: no cover - never reached
+            raise AssertionError
+
+    with pytest.raises(Exception, match="must divide the 33 steps"):
+        MujocoRollout(full.rollout.model, Odd(), nthread=0)
+
+
+def test_compile_is_refused_for_a_simulator(full):
+    with pytest.raises(Exception, match="is a simulator"):
+        MPPIAdversary(full, MPPIConfig(num_samples=8, horizon=2, top_k=2), compile=True)
