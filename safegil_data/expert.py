@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from safegil_data.mppi import Generators, standard_noise
+from safegil_data.mppi import Generators, MPPIKernel, standard_noise
 from safegil_data.scenes import SceneBatch
 from safegil_data.systems.task import ExpertConfig, TaskBatch, TaskSystem
 
@@ -22,8 +22,7 @@ class SamplingMPCExpert:
         self.low = system.u_low.to(self.device)  # (nu,)
         self.high = system.u_high.to(self.device)  # (nu,)
         self.std = (config.noise_std * system.u_half_range).to(self.device)  # (nu,)
-        self.keep_mean = torch.ones(config.num_samples, 1, 1, device=self.device)  # (N, 1, 1)
-        self.keep_mean[0] = 0.0
+        self.kernel = MPPIKernel(None, config.temperature, keep_mean_sample=True)  # every sample, of -cost
 
     def initial_plan(self, batch: int) -> torch.Tensor:
         """(B, H, nu) the control center, the plan before the first step."""
@@ -34,10 +33,8 @@ class SamplingMPCExpert:
         """x (B, nx), plan (B, H, nu) -> action (B, nu), next plan (B, H, nu) (already shifted)."""
         cfg = self.config
         noise = standard_noise(x.shape[0], cfg.num_samples, cfg.horizon, self.system.nu, generator, self.device)
-        controls = torch.addcmul(plan[:, None], noise * self.keep_mean, self.std)  # (B, N, H, nu)
-        controls = torch.maximum(torch.minimum(controls, self.high), self.low)  # (B, N, H, nu)
+        controls = self.kernel.sample(plan, noise, self.std, self.low, self.high)  # (B, N, H, nu)
         cost = self.system.expert_cost(x, controls, scenes, task)  # (B, N)
-        weights = torch.softmax(-(cost - cost.amin(dim=1, keepdim=True)) / cfg.temperature, dim=1)  # (B, N)
-        sequence = torch.einsum("bn,bnhu->bhu", weights, controls)  # (B, H, nu)
+        sequence, _ = self.kernel.combine(controls, -cost)  # (B, H, nu)
         shifted = torch.cat((sequence[:, 1:], sequence[:, -1:]), dim=1)  # (B, H, nu)
         return sequence[:, 0], shifted

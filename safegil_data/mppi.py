@@ -72,6 +72,39 @@ class RolloutModel(Protocol):
         """x0 (B, nx), controls (B, N, H, nu) -> (B, N) min over k in {0..H} of l(x_k)."""
 
 
+class MPPIKernel:
+    """The one MPPI update: clipped samples around a mean, and their temperature-weighted average.
+
+    Used by the adversary (top K of J, maximized), the expert's sampling MPC (every sample of -cost) and the
+    safety filter's safest controller (the adversary with d_bar = 0). Options are settled here, so ``combine``
+    has no branch on the caller.
+    """
+
+    def __init__(self, top_k: int | None, temperature: float, *, keep_mean_sample: bool = False) -> None:
+        self.top_k = top_k  # None: weight every sample, in sample order
+        self.temperature = temperature  # lambda, in the units of the value
+        self.keep_mean_sample = keep_mean_sample  # sample 0 is the mean itself (no noise), never lost to sampling
+
+    def sample(self, mean: torch.Tensor, noise: torch.Tensor, std: torch.Tensor, low: torch.Tensor,
+               high: torch.Tensor) -> torch.Tensor:
+        """mean (B, H, nu), standard noise (B, N, H, nu), std / low / high broadcastable to (B, N, H, nu)."""
+        if self.keep_mean_sample:
+            noise = noise.clone()
+            noise[:, 0] = 0.0
+        return torch.addcmul(mean[:, None], std, noise).clamp_(low, high)  # (B, N, H, nu), noise's memory layout
+
+    def combine(self, controls: torch.Tensor, value: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """controls (B, N, H, nu), value (B, N) to maximize -> weighted sequence (B, H, nu), best value (B,)."""
+        if self.top_k is None:
+            best = value.amax(dim=1, keepdim=True)  # (B, 1)
+            weights = torch.softmax((value - best) / self.temperature, dim=1)  # (B, N)
+            return torch.einsum("bn,bnhu->bhu", weights, controls), best[:, 0]
+        top_value, top_idx = torch.topk(value, self.top_k, dim=1)  # (B, K)
+        weights = torch.softmax((top_value - top_value[:, :1]) / self.temperature, dim=1)  # (B, K)
+        top = torch.gather(controls, 1, top_idx[:, :, None, None].expand(-1, -1, *controls.shape[2:]))  # (B, K, H, nu)
+        return torch.einsum("bk,bkhu->bhu", weights, top), top_value[:, 0]
+
+
 class MPPIAdversary:
     """Solves B states at once: one (B, N, H) batched rollout per call, no Python loop over states.
 
@@ -99,6 +132,7 @@ class MPPIAdversary:
         if compile and not isinstance(system, System):
             raise SafegilError(f"compile=True compiles a torch model's rollout; {type(system).__name__} is a "
                                "simulator: use it without compile")
+        self.kernel = MPPIKernel(config.top_k, config.temperature)
         self.compiled = compile
         self._values = torch.compile(self._sample_values, dynamic=False) if compile else self._sample_values
 
@@ -155,13 +189,10 @@ class MPPIAdversary:
         bound = self.half_range - d_bar  # (B, nu) |w - center| bound
         mean = self.center.expand(batch, cfg.horizon, -1) if warm_start is None else warm_start.to(self.device)
         w, value = self._values(x0, noise, mean, bound, scenes)  # (B, N, H, nu), (B, N)
-        top_value, top_idx = torch.topk(value, cfg.top_k, dim=1)  # (B, K)
-        weights = torch.softmax((top_value - top_value[:, :1]) / cfg.temperature, dim=1)  # (B, K)
-        top_w = torch.gather(w, 1, top_idx[:, :, None, None].expand(-1, -1, cfg.horizon, self.system.nu))
-        sequence = torch.einsum("bk,bkhu->bhu", weights, top_w)  # (B, H, nu)
+        sequence, best = self.kernel.combine(w, value)  # (B, H, nu), (B,)
         first = sequence[:, 0]  # (B, nu)
         disturbance = -d_bar * torch.sign(first - self.center)  # (B, nu)
-        return AdversaryResult(disturbance, first, sequence, top_value[:, 0])
+        return AdversaryResult(disturbance, first, sequence, best)
 
     def _sample_values(self, x0: torch.Tensor, noise: torch.Tensor, mean: torch.Tensor, bound: torch.Tensor,
                        scenes: SceneBatch) -> tuple[torch.Tensor, torch.Tensor]:
@@ -169,7 +200,7 @@ class MPPIAdversary:
         low = (self.center - bound)[:, None, None, :]  # (B, 1, 1, nu)
         high = (self.center + bound)[:, None, None, :]  # (B, 1, 1, nu)
         std = (self.config.noise_std * bound)[:, None, None, :]  # (B, 1, 1, nu)
-        w = torch.addcmul(mean[:, None], std, noise).clamp_(low, high)  # (B, N, H, nu), noise's memory layout
+        w = self.kernel.sample(mean, noise, std, low, high)  # (B, N, H, nu)
         return w, self.system.min_margin_along(x0, w, scenes)  # (B, N, H, nu), (B, N)
 
     def _validate(self, x0: torch.Tensor, d_bar: torch.Tensor | float) -> tuple[torch.Tensor, torch.Tensor]:

@@ -196,3 +196,22 @@ def test_wrong_number_of_generators(four_cylinders):
     with pytest.raises(SafegilError, match="got 1 generators for 2 states"):
         adversary.solve(torch.zeros(2, 3), SceneBatch.from_scenes([four_cylinders]), 0.5,
                         generator=[torch.Generator()])
+
+
+def test_the_one_kernel_every_sample_or_top_k_and_the_kept_mean():
+    """The expert (every sample, sample 0 = the mean) and the adversary (top K) share MPPIKernel."""
+    from safegil_data.mppi import MPPIKernel
+
+    gen = torch.Generator().manual_seed(0)
+    mean = torch.rand(3, 4, 2, generator=gen) - 0.5  # (B, H, nu)
+    noise = torch.randn(3, 16, 4, 2, generator=gen)  # (B, N, H, nu)
+    low, high = torch.tensor([-0.4, -0.4]), torch.tensor([0.4, 0.4])
+    kept = MPPIKernel(None, 0.1, keep_mean_sample=True).sample(mean, noise, torch.tensor([0.3, 0.3]), low, high)
+    assert torch.equal(kept[:, 0], mean.clamp(low, high)) and bool((kept.abs() <= 0.4).all())
+    assert not torch.equal(kept[:, 1], mean.clamp(low, high))
+    value = torch.randn(3, 16, generator=gen)  # (B, N)
+    every, best = MPPIKernel(None, 0.1).combine(kept, value)
+    top_all, best_k = MPPIKernel(16, 0.1).combine(kept, value)
+    assert torch.allclose(every, top_all, atol=1e-6) and torch.equal(best, best_k)  # K = N: same up to sum order
+    cold, _ = MPPIKernel(3, 1e-6).combine(kept, value)  # a cold temperature keeps only the best sample
+    assert torch.allclose(cold, kept[torch.arange(3), value.argmax(dim=1)])
