@@ -1,14 +1,45 @@
-"""The privileged expert: sampling-based MPC (MPPI) on the system's task cost, with the full state and scene."""
+"""Privileged experts, built from their config through a registry keyed by the config's type.
+
+The default is sampling-based MPC (MPPI) on the system's task cost, with the full state and scene; a system
+plans on its own model, which may be reduced-order beside a full-order world. Another expert (the racecar's
+pure pursuit) registers its config type with ``register_expert`` in its own module.
+"""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import torch
 
+from safegil_data.errors import SafegilError
 from safegil_data.mppi import Generators, MPPIKernel, standard_noise
 from safegil_data.scenes import SceneBatch
 from safegil_data.systems.task import ExpertConfig, TaskBatch, TaskSystem
 
+_EXPERTS: dict[type, Callable] = {}
 
+
+def register_expert(config_type: type):
+    """Register the expert class built from configs of ``config_type``: ``cls(system, config, device)``."""
+
+    def add(cls):
+        if _EXPERTS.get(config_type, cls) is not cls:
+            raise KeyError(f"an expert is already registered for {config_type.__name__}")
+        _EXPERTS[config_type] = cls
+        return cls
+
+    return add
+
+
+def make_expert(system: TaskSystem, config, device: torch.device | str = "cpu"):
+    factory = _EXPERTS.get(type(config))
+    if factory is None:
+        raise SafegilError(f"no expert is registered for a {type(config).__name__}; registered: "
+                           f"{', '.join(sorted(t.__name__ for t in _EXPERTS))}")
+    return factory(system, config, device)
+
+
+@register_expert(ExpertConfig)
 class SamplingMPCExpert:
     """pi*(x): one MPPI step per call over B states, warm-started from each state's shifted previous plan.
 

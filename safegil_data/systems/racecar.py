@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from safegil_data.errors import SafegilError
+from safegil_data.expert import register_expert
 from safegil_data.mppi import MPPIConfig
 from safegil_data.registry import register_system
 from safegil_data.scenes import Scene, SceneBatch
@@ -170,11 +171,6 @@ class Racecar(TaskSystem):
         return (-gained + self.buffer_weight * (self.buffer_m - worst).clamp(min=0)
                 + self.collision_penalty * (worst <= 0))  # (B, N)
 
-    def make_expert(self, config, device="cpu"):
-        if isinstance(config, PurePursuitConfig):
-            return PurePursuitExpert(self, config, device)
-        return super().make_expert(config, device)
-
     def task_batch(self, scenes: list[Scene], device: torch.device | str = "cpu") -> TaskBatch:
         goals = torch.from_numpy(np.stack([self.goal_of(s) for s in scenes])).to(device)  # (B, 2)
         return TaskBatch(goals, torch.zeros(len(scenes), 1, 1, device=device))
@@ -231,6 +227,7 @@ class Racecar(TaskSystem):
         return self.field(x.device).trace(x[:, :2], self.ray_angles(x), LIDAR_MAX_RANGE_M)  # (B, 108)
 
 
+@register_expert(PurePursuitConfig)
 class PurePursuitExpert:
     """Pure pursuit on the track's centerline (the paper's scripted expert), batched; no plan, no randomness.
 

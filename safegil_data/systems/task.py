@@ -76,10 +76,11 @@ class TaskSystem(System):
     forward_speed_state: str | None = None  # the state feature that is the forward velocity (inspect's recoveries)
 
     def make_expert(self, config, device: torch.device | str = "cpu"):
-        """The privileged expert for ``config`` (default: sampling-based MPC on ``expert_cost``)."""
-        from safegil_data.expert import SamplingMPCExpert
+        """The privileged expert for ``config``, from the registry keyed by its type (an ExpertConfig: sampling
+        MPC on ``expert_cost``)."""
+        from safegil_data.expert import make_expert
 
-        return SamplingMPCExpert(self, config, device)
+        return make_expert(self, config, device)
 
     def adversary_dynamics(self) -> dict[str, Callable[[], object]]:
         """What the adversary can roll out, by name (``--adversary-dynamics``), each built on demand: "model" is
