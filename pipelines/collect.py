@@ -20,9 +20,10 @@ from safegil_data.collection import CollectionConfig, Episode, collect, method_n
 from safegil_data.dagger import DaggerConfig
 from safegil_data.dart import DartConfig
 from safegil_data.dataset import DatasetWriter
-from safegil_data.errors import check_repo_id
+from safegil_data.errors import SafegilError, check_repo_id
+from safegil_data.journal import EpisodeJournal
 from safegil_data.methods import method_info
-from safegil_data.outputs import check_not_overlapping, locked_area, staged_output, write_json
+from safegil_data.outputs import JOURNAL, check_not_overlapping, locked_area, staged_output, write_json
 from safegil_data.progress import collection_progress
 from safegil_data.registry import system_names
 from safegil_data.systems.task import TaskSystem
@@ -41,11 +42,15 @@ class CollectConfig:
     overwrite: bool = False
     dagger: DaggerConfig = DaggerConfig()  # rounds, mixing and learner training of --method dagger
     dart: DartConfig = DartConfig()  # rounds, alpha and learner training of --method dart
+    resume: bool = False  # continue from the finished episodes a killed run of the same command left
 
     def __post_init__(self) -> None:
         check_not_overlapping(self.out_dir, [self.collection.scene, self.collection.track])
         if self.repo_id is not None:
             check_repo_id(self.repo_id)
+        if self.resume and method_info(self.collection.method).on_policy:
+            raise SafegilError(f"--resume continues off-policy collections; method {self.collection.method!r} trains "
+                               "a learner between rounds and restarts from round 0")
 
     @property
     def rounds_settings(self):
@@ -64,7 +69,9 @@ def run(config: CollectConfig) -> Path:
     on_policy = method_info(config.collection.method).on_policy
     summary = {"terminations": {"collision": 0, "success": 0, "timeout": 0}, "frames": 0, "episodes": 0}
     with staged_output(config.out_dir, overwrite=config.overwrite, create=False,
-                       inputs=[config.collection.scene, config.collection.track]) as root:
+                       inputs=[config.collection.scene, config.collection.track],
+                       resume=None if on_policy else config.resume) as root:
+        journal = None if on_policy else EpisodeJournal(root.parent / JOURNAL, _journal_key(config, resolved))
         writer = DatasetWriter(root, config.resolved_repo_id, system, resolved.task, fast=config.fast_write)
         started = time.perf_counter()  # after lerobot's import (5 s), which is not collection work
         recorder = None
@@ -77,6 +84,8 @@ def run(config: CollectConfig) -> Path:
                                               system.control_names)
 
             def on_episode(episode: Episode) -> None:
+                if journal is not None:
+                    journal.add(episode)  # first: once journaled, a kill -9 cannot lose it
                 writer.add(episode)
                 summary["frames"] += episode.length
                 summary["episodes"] += 1
@@ -92,7 +101,15 @@ def run(config: CollectConfig) -> Path:
                     for episode in episodes:
                         on_episode(episode)
                 else:
-                    collect(config.collection, on_episode=on_episode, on_step=counts.step, on_finish=counts.finish)
+                    done = journal.finished()  # a resumed run's episodes 0..k-1, replayed in order
+                    if done:
+                        summary["resumed_from_episodes"] = len(done)
+                    for episode in done:
+                        on_episode(episode)
+                        counts.step(episode.length)
+                        counts.finish(episode.termination)
+                    collect(config.collection, on_episode=on_episode, on_step=counts.step, on_finish=counts.finish,
+                            start=len(done))
         finally:
             writer.close()
             if recorder is not None:
@@ -106,6 +123,12 @@ def run(config: CollectConfig) -> Path:
         write_json(root / SAFEGIL_DIR / "summary.json", summary)
         write_card(root, config.resolved_repo_id, system, resolved, summary)
     return config.out_dir
+
+
+def _journal_key(config: CollectConfig, resolved) -> dict:
+    """What must match for a resumed run to continue a killed one: everything that shapes the files."""
+    return json.loads(json.dumps({**resolved.to_dict(), "repo_id": config.resolved_repo_id, "record": config.record,
+                                  "fast_write": config.fast_write}, default=str))
 
 
 def recording_id(config: CollectConfig, resolved) -> str:
@@ -204,6 +227,9 @@ def collect_command(
     record: Annotated[bool, typer.Option(help="Write the Rerun recording (safegil/recording.rrd).")] = True,
     repo_id: Annotated[str | None, typer.Option(help="Dataset repo id; default local/<system>_<method>.")] = None,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing dataset directory.")] = False,
+    resume: Annotated[bool, typer.Option(help="Continue from the finished episodes a killed run of this command "
+                                              "left in its staging area (the result is the same dataset).")
+                      ] = False,
 ) -> None:
     """Collect demonstrations (paper Algorithm 1) into a LeRobot dataset: the expert's label is `action`."""
     collection = CollectionConfig(system=system, method=method, episodes=episodes, seed=seed, scene=scene,
@@ -219,7 +245,7 @@ def collect_command(
         collection = dataclasses.replace(collection, adversary=dataclasses.replace(collection.resolved().adversary,
                                                                                      **overrides))
     path = run(CollectConfig(out_dir=out, collection=collection, repo_id=repo_id, record=record,
-                             overwrite=overwrite, dagger=dagger, dart=dart))
+                             overwrite=overwrite, dagger=dagger, dart=dart, resume=resume))
     summary = json.loads((path / SAFEGIL_DIR / "summary.json").read_text())
     t = summary["terminations"]
     typer.echo(f"{summary['episodes']} episodes, {summary['frames']:,} frames in {summary['seconds']:.1f} s "

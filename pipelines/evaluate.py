@@ -131,7 +131,7 @@ def evaluation_label(config: EvalConfig, cases: list[EvalCase]) -> str:
         return f"suite of {config.suite} scenes (seed {config.scene_seed})"
     names = [c.name for c in cases]
     laps = f", {cases[0].system.laps} lap{'s' if cases[0].system.laps > 1 else ''}" \
-        if hasattr(cases[0].system, "laps") else ""
+        if cases[0].system.track_bound else ""
     return (names[0] if len(names) == 1 else f"{len(names)} {'tracks' if laps else 'scenes'}: "
             + " + ".join(names)) + laps
 

@@ -29,7 +29,7 @@ def write_card(root: Path, repo_id: str, system: TaskSystem, resolved, summary: 
         **({"adversary_dynamics": config.adversary_dynamics} if uses_adversary else {}),
         "expert_mpc": resolved.expert.__dict__, "max_steps": resolved.max_steps,
         "scene": "fixed: " + str(config.scene) if config.scene else "sampled per episode",
-        **({"track": system.describe()["track"]} if hasattr(system, "track") else {}),
+        **({"track": system.describe()["track"]} if system.track_bound else {}),
     }
     obs_names = ", ".join(system.observation_names[:3]) + ", ..."
     expert = resolved.expert.description

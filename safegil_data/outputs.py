@@ -23,6 +23,7 @@ from pathlib import Path
 from safegil_data.errors import SafegilError
 
 LOCK_FILE = "lock"
+JOURNAL = "journal"  # inside a staging area: finished pieces of a resumable run (collect --resume)
 STAGING_KINDS = ("partial", "rounds", "dagger")  # hidden areas a run keeps beside its target ("dagger": older runs')
 UNLOCKED_GRACE_S = 30.0  # an area younger than this with no lock file yet may be a run that is starting up
 
@@ -71,25 +72,29 @@ def _area_is_live(area: Path) -> tuple[bool, str]:
         os.close(fd)  # closing drops the probe's lock, if it took one
 
 
-def claim_staging_areas(out_dir: Path) -> None:
-    """Fail if a live run is writing ``out_dir``; remove (and say so, in one line) what dead runs left behind."""
+def claim_staging_areas(out_dir: Path, *, keep_journals: bool = False) -> list[Path]:
+    """Fail if a live run is writing ``out_dir``; remove (and say so, in one line) what dead runs left behind.
+
+    ``keep_journals``: dead areas that hold a journal of finished work are returned instead of removed.
+    """
     parent = out_dir.parent
     if not parent.is_dir():
-        return
+        return []
     prefixes = tuple(f".{out_dir.name}.{kind}-" for kind in STAGING_KINDS)
-    stale = []
+    stale, journaled = [], []
     for area in sorted(p for p in parent.iterdir() if p.name.startswith(prefixes) and p.is_dir()):
         live, pid = _area_is_live(area)
         if live:
             raise SafegilError(f"another run (pid {pid}) is writing {str(out_dir)!r} (staging area {area.name}); "
                                "wait for it to finish or choose another --out")
-        stale.append(area)
+        (journaled if keep_journals and (area / JOURNAL).is_dir() else stale).append(area)
     for area in stale:
         _restore_replaced(area, out_dir)
         shutil.rmtree(area, ignore_errors=True)
     if stale:
         print(f"note: removed {len(stale)} stale staging area(s) of {str(out_dir)!r} left by a run that was killed "
               f"({', '.join(a.name for a in stale)})", file=sys.stderr)
+    return journaled
 
 
 def _restore_replaced(area: Path, out_dir: Path) -> None:
@@ -101,26 +106,44 @@ def _restore_replaced(area: Path, out_dir: Path) -> None:
 
 
 @contextlib.contextmanager
-def locked_area(out_dir: Path, kind: str) -> Iterator[Path]:
-    """A hidden, locked directory ``.NAME.<kind>-XXXX`` beside ``out_dir``, removed on every exit path."""
-    try:
-        out_dir.parent.mkdir(parents=True, exist_ok=True)
-        area = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.{kind}-", dir=out_dir.parent))
-    except OSError as err:
-        raise SafegilError(f"cannot write beside {str(out_dir)!r}: {err.strerror or err}") from None
+def locked_area(out_dir: Path, kind: str, *, take_over: Path | None = None,
+                keep_journal: bool = False) -> Iterator[Path]:
+    """A hidden, locked directory ``.NAME.<kind>-XXXX`` beside ``out_dir``, removed on every exit path.
+
+    ``take_over``: a dead run's area to lock and continue in (``--resume``) instead of a new one.
+    ``keep_journal``: a run that fails or is interrupted leaves the area (unlocked, so visibly dead) when its
+    journal holds finished pieces, for ``--resume``.
+    """
+    if take_over is not None:
+        area = take_over
+    else:
+        try:
+            out_dir.parent.mkdir(parents=True, exist_ok=True)
+            area = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.{kind}-", dir=out_dir.parent))
+        except OSError as err:
+            raise SafegilError(f"cannot write beside {str(out_dir)!r}: {err.strerror or err}") from None
     fd = os.open(area / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX)  # blocking: a probing run holds it for microseconds at most
-        os.write(fd, str(os.getpid()).encode())
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, str(os.getpid()).encode(), 0)
         yield area
+    except BaseException:
+        if keep_journal and any((area / JOURNAL).glob("*.pkl")):
+            os.close(fd)
+            fd = -1
+            print(f"note: the finished pieces stay in {str(area)!r}; rerun with --resume to continue from them",
+                  file=sys.stderr)
+        raise
     finally:
-        shutil.rmtree(area, ignore_errors=True)
-        os.close(fd)
+        if fd >= 0:
+            shutil.rmtree(area, ignore_errors=True)
+            os.close(fd)
 
 
 @contextlib.contextmanager
 def staged_output(out_dir: Path, *, overwrite: bool = False, create: bool = True,
-                  inputs: Iterable[Path | str | None] = ()) -> Iterator[Path]:
+                  inputs: Iterable[Path | str | None] = (), resume: bool | None = None) -> Iterator[Path]:
     """Yield a staging directory beside ``out_dir``; on success it takes ``out_dir``'s place, on any error it goes.
 
     An interrupted run (Ctrl-C, SIGTERM, kill -9) leaves ``out_dir`` as it was: never a half-written artifact.
@@ -128,14 +151,32 @@ def staged_output(out_dir: Path, *, overwrite: bool = False, create: bool = True
     works is an error at the end, not deleted, and a second run for the same target fails at its start.
     ``create=False`` yields a path that does not exist yet (for writers that insist on creating their root).
     ``inputs`` are paths the run reads: an ``out_dir`` overlapping any of them is refused.
+
+    ``resume`` (a run that journals finished work in ``stage.parent / JOURNAL``): None, the run keeps no journal;
+    False, a killed run's journal is an error naming it (never reused or deleted silently); True, the run
+    continues in that area (its journal kept, its unfinished output removed).
     """
     out_dir = Path(out_dir)
     check_not_overlapping(out_dir, inputs)
-    claim_staging_areas(out_dir)  # first: it may put back an output a killed run had moved aside
+    # first: it may put back an output a killed run had moved aside
+    journaled = claim_staging_areas(out_dir, keep_journals=resume is not None)
+    if journaled and not resume:
+        pieces = sum(1 for _ in (journaled[0] / JOURNAL).glob("*.pkl"))
+        raise SafegilError(f"a killed run left {pieces} finished piece(s) of {str(out_dir)!r} in "
+                           f"{str(journaled[0])!r}; pass --resume to continue from them, or delete that directory "
+                           "to start over")
+    if len(journaled) > 1:
+        raise SafegilError(f"{len(journaled)} killed runs left journals for {str(out_dir)!r} "
+                           f"({', '.join(a.name for a in journaled)}); delete all but the one to resume")
     check_output_dir(out_dir, overwrite)
     existed = _present(out_dir)
-    with locked_area(out_dir, "partial") as holder:
+    take_over = journaled[0] if journaled else None
+    with locked_area(out_dir, "partial", take_over=take_over, keep_journal=resume is not None) as holder:
         stage = holder / out_dir.name
+        if take_over is not None and _present(stage):
+            shutil.rmtree(stage)  # the killed run's unfinished output; its journal stays
+        if resume is not None:
+            (holder / JOURNAL).mkdir(exist_ok=True)
         if create:
             stage.mkdir()
         yield stage

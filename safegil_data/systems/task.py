@@ -71,6 +71,7 @@ class TaskSystem(System):
     safety_filter_horizon = 15  # steps the predictive safety filter looks ahead
     primary_metric = "success_rate"  # what "best" means in reports (the paper's headline number for the task)
     scene_suites = True  # unseen scenes can be drawn from sample_scene (a track-bound system varies its track)
+    track_bound = False  # built with a track and laps (--track / --laps), which its describe() names
     goal_is_a_point = True  # success is reaching goal_of(scene); False: crossing a line through it (any y counts)
     rays_rotate_with_body = True  # the range sensor turns with the heading (a LiDAR on the body)
     forward_speed_state: str | None = None  # the state feature that is the forward velocity (inspect's recoveries)
