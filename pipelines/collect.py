@@ -20,6 +20,7 @@ from safegil_data.collection import CollectionConfig, Episode, collect, method_n
 from safegil_data.dagger import DaggerConfig
 from safegil_data.dart import DartConfig
 from safegil_data.dataset import DatasetWriter
+from safegil_data.distributed import ClusterConfig, collect_on_cluster
 from safegil_data.errors import SafegilError, check_repo_id
 from safegil_data.journal import EpisodeJournal
 from safegil_data.methods import method_info
@@ -43,6 +44,7 @@ class CollectConfig:
     dagger: DaggerConfig = DaggerConfig()  # rounds, mixing and learner training of --method dagger
     dart: DartConfig = DartConfig()  # rounds, alpha and learner training of --method dart
     resume: bool = False  # continue from the finished episodes a killed run of the same command left
+    cluster: ClusterConfig = ClusterConfig()  # --workers / --ray-address: waves of episodes as Ray tasks
 
     def __post_init__(self) -> None:
         check_not_overlapping(self.out_dir, [self.collection.scene, self.collection.track])
@@ -51,6 +53,9 @@ class CollectConfig:
         if self.resume and method_info(self.collection.method).on_policy:
             raise SafegilError(f"--resume continues off-policy collections; method {self.collection.method!r} trains "
                                "a learner between rounds and restarts from round 0")
+        if self.cluster.enabled and method_info(self.collection.method).on_policy:
+            raise SafegilError(f"--workers / --ray-address spread off-policy collections; method "
+                               f"{self.collection.method!r} runs its rounds in one process")
 
     @property
     def rounds_settings(self):
@@ -108,8 +113,13 @@ def run(config: CollectConfig) -> Path:
                         on_episode(episode)
                         counts.step(episode.length)
                         counts.finish(episode.termination)
-                    collect(config.collection, on_episode=on_episode, on_step=counts.step, on_finish=counts.finish,
-                            start=len(done))
+                    if config.cluster.enabled:
+                        summary["cluster"] = config.cluster.to_dict()  # not in config.json: it shapes no file
+                        collect_on_cluster(config.collection, config.cluster, start=len(done), on_episode=on_episode,
+                                           on_step=counts.step, on_finish=counts.finish)
+                    else:
+                        collect(config.collection, on_episode=on_episode, on_step=counts.step,
+                                on_finish=counts.finish, start=len(done))
         finally:
             writer.close()
             if recorder is not None:
@@ -230,6 +240,11 @@ def collect_command(
     resume: Annotated[bool, typer.Option(help="Continue from the finished episodes a killed run of this command "
                                               "left in its staging area (the result is the same dataset).")
                       ] = False,
+    workers: Annotated[int, typer.Option(help="Spread waves of --batch-size episodes over a local Ray cluster of "
+                                              "this many workers (started and stopped here); 0 = one process.")
+                       ] = 0,
+    ray_address: Annotated[str | None, typer.Option(help="Use an existing Ray cluster instead: auto or host:port.")
+                           ] = None,
 ) -> None:
     """Collect demonstrations (paper Algorithm 1) into a LeRobot dataset: the expert's label is `action`."""
     collection = CollectionConfig(system=system, method=method, episodes=episodes, seed=seed, scene=scene,
@@ -245,7 +260,8 @@ def collect_command(
         collection = dataclasses.replace(collection, adversary=dataclasses.replace(collection.resolved().adversary,
                                                                                      **overrides))
     path = run(CollectConfig(out_dir=out, collection=collection, repo_id=repo_id, record=record,
-                             overwrite=overwrite, dagger=dagger, dart=dart, resume=resume))
+                             overwrite=overwrite, dagger=dagger, dart=dart, resume=resume,
+                             cluster=ClusterConfig(workers=workers, address=ray_address)))
     summary = json.loads((path / SAFEGIL_DIR / "summary.json").read_text())
     t = summary["terminations"]
     typer.echo(f"{summary['episodes']} episodes, {summary['frames']:,} frames in {summary['seconds']:.1f} s "

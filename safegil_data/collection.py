@@ -160,7 +160,7 @@ class Actor(Protocol):
 def collect(config: CollectionConfig, on_episode: Callable[[Episode], None] | None = None,
             on_step: Callable[[int], None] | None = None,
             on_finish: Callable[[str], None] | None = None, actor: Actor | None = None,
-            first_index: int = 0, start: int = 0) -> list[Episode]:
+            first_index: int = 0, start: int = 0, stop: int | None = None) -> list[Episode]:
     """Run the collection.
 
     Callbacks: ``on_step(frames)`` after each step, ``on_finish(termination)`` as each episode ends, and
@@ -168,7 +168,8 @@ def collect(config: CollectionConfig, on_episode: Callable[[Episode], None] | No
     ``actor`` (on-policy collection, DAgger) chooses the executed action; the label stays the expert's and the
     recorded disturbance is what the actor added to it. ``first_index`` numbers the episodes from there.
     ``start`` skips episodes 0..start-1 (they were collected before, ``--resume``): each episode depends only on
-    its own seed, so the rest come out as in a full run.
+    its own seed, so the rest come out as in a full run; ``stop`` ends before episode ``stop`` (a Ray task's
+    share).
     """
     if method_info(config.method).on_policy and actor is None:
         raise SafegilError(f"method {config.method!r} rolls out a learner: run it through safegil_data.dagger")
@@ -183,10 +184,11 @@ def collect(config: CollectionConfig, on_episode: Callable[[Episode], None] | No
     expert = system.make_expert(resolved.expert, device)
     seeds = episode_seeds(config.seed, config.episodes)
     episodes: list[Episode] = []
-    if not 0 <= start <= config.episodes:
-        raise SafegilError(f"start={start} must be in [0, episodes={config.episodes}]")
-    for lo in range(start, config.episodes, config.batch_size):
-        wave = list(range(lo, min(lo + config.batch_size, config.episodes)))
+    stop = config.episodes if stop is None else stop
+    if not 0 <= start <= stop <= config.episodes:
+        raise SafegilError(f"episodes [{start}, {stop}) must lie in [0, episodes={config.episodes}]")
+    for lo in range(start, stop, config.batch_size):
+        wave = list(range(lo, min(lo + config.batch_size, stop)))
         for episode in _run_wave(system, expert, injector, resolved, wave, seeds, fixed_scene, device, on_step,
                                  on_finish, actor):
             episode.index += first_index

@@ -1,0 +1,66 @@
+"""Collection on a local Ray cluster: the same dataset as one process, even when a worker is killed mid-task."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from pipelines.cli import app
+
+pytest.importorskip("ray")
+runner = CliRunner()
+ARGS = ["collect", "--system", "unicycle", "--method", "mpc-safegil", "--episodes", "4", "--batch-size", "1",
+        "--seed", "5", "--samples", "32", "--horizon", "8", "--top-k", "4", "--no-record"]
+
+
+def _files(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()
+            and p.name != "summary.json"}  # summary.json: wall time and the cluster used
+
+
+def _wave_workers() -> list[int]:
+    """Pids of Ray workers running a collection wave (Ray titles the process after the task)."""
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                if (entry / "cmdline").read_bytes().startswith(b"ray::_collect_wave"):
+                    pids.append(int(entry.name))
+            except OSError:
+                continue
+    return pids
+
+
+def test_two_workers_one_killed_mid_task_give_the_one_process_dataset(tmp_path):
+    single = runner.invoke(app, [*ARGS, "--out", str(tmp_path / "one")])
+    assert single.exit_code == 0, single.output
+    script = "from pipelines.cli import main; import sys; sys.argv = ['safegil'] + sys.argv[1:]; main()"
+    proc = subprocess.Popen([sys.executable, "-c", script, *ARGS, "--workers", "2", "--out", str(tmp_path / "ray")],
+                            env={**os.environ, "SAFEGIL_QUIET": "1"}, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    deadline, killed = time.monotonic() + 180, None
+    while killed is None and proc.poll() is None and time.monotonic() < deadline:
+        running = _wave_workers()
+        if running:
+            time.sleep(0.3)  # let it get into the wave
+            killed = running[0]
+            with __import__("contextlib").suppress(ProcessLookupError):
+                os.kill(killed, signal.SIGKILL)
+        time.sleep(0.05)
+    output, _ = proc.communicate(timeout=300)
+    assert killed is not None, "no Ray worker was seen running a wave"
+    assert proc.returncode == 0, output
+    assert _files(tmp_path / "one") == _files(tmp_path / "ray")
+
+
+def test_workers_are_refused_for_on_policy_methods(tmp_path):
+    result = runner.invoke(app, ["collect", "--system", "unicycle", "--method", "dagger", "--episodes", "1",
+                                 "--workers", "2", "--out", str(tmp_path / "d")])
+    assert result.exit_code == 2 and "spread off-policy collections" in result.output
+    result = runner.invoke(app, [*ARGS, "--workers", "-1", "--out", str(tmp_path / "n")])
+    assert result.exit_code == 2 and "workers=-1 must be >= 0" in result.output
