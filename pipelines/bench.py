@@ -479,3 +479,171 @@ def write_command(
     typer.echo(f"{r['frames']:,} frames: safegil fast path {r['safegil_fast_path_frames_per_s']:,.0f} frames/s, "
                f"lerobot default {r['lerobot_default_frames_per_s']:,.0f} frames/s; identical files: "
                f"{r['identical_files']}")
+
+
+@dataclass(frozen=True)
+class ScaleBenchConfig:
+    out_dir: Path
+    workers: tuple[int, ...] = (1, 2)  # Ray workers per row; each row is one full-order collection
+    episodes: int = 8
+    batch_size: int = 4  # episodes per Ray task (one wave)
+    num_samples: int = 100  # the adversary's N, through the 6-DoF MuJoCo quadrotor
+    horizon: int = 15
+    top_k: int = 10
+    seed: int = 0
+    overwrite: bool = False
+
+    def __post_init__(self) -> None:
+        if not self.workers or min(self.workers) < 1:
+            raise SafegilError(f"workers={self.workers} must be one or more counts >= 1")
+        if self.episodes < 1 or self.batch_size < 1:
+            raise SafegilError(f"episodes={self.episodes} and batch_size={self.batch_size} must be >= 1")
+        MPPIConfig(self.num_samples, self.horizon, self.top_k)  # validates N, H, K
+
+
+def run_scale(config: ScaleBenchConfig) -> Path:
+    """Episodes/s of one full-order quadrotor collection with 1, 2, ... Ray workers, side by side; each worker
+    gets cores / workers threads (torch and MuJoCo) so that workers do not thrash."""
+    from safegil_data.collection import CollectionConfig
+    from safegil_data.distributed import ClusterConfig, collect_on_cluster, ray_cluster
+
+    collection = CollectionConfig(system="quadrotor", method="mpc-safegil", episodes=config.episodes,
+                                  seed=config.seed, batch_size=config.batch_size, adversary_dynamics="mujoco",
+                                  adversary=MPPIConfig(config.num_samples, config.horizon, config.top_k))
+    rows, reference = [], None
+    with staged_output(config.out_dir, overwrite=config.overwrite) as stage:
+        with progress_bar("scaling rows", total=len(config.workers), unit="rows") as advance:
+            for workers in config.workers:
+                cluster = ClusterConfig(workers=workers)
+                start = time.perf_counter()
+                with ray_cluster(cluster):
+                    pass
+                startup = time.perf_counter() - start
+                episodes: list = []
+                start = time.perf_counter()
+                collect_on_cluster(collection, cluster, start=0, on_episode=episodes.append, on_step=lambda n: None,
+                                   on_finish=lambda t: None)
+                seconds = time.perf_counter() - start
+                frames = [e.action for e in episodes]
+                same = reference is None or all(np.array_equal(a, b) for a, b in zip(frames, reference, strict=True))
+                reference = reference or frames
+                rows.append({"workers": workers, "episodes": len(episodes), "frames": int(sum(len(f) for f in frames)),
+                             "seconds": seconds, "cluster_start_stop_s": startup,
+                             "episodes_per_s": len(episodes) / seconds,
+                             "episodes_per_s_without_start": len(episodes) / max(seconds - startup, 1e-9),
+                             "same_episodes_as_first_row": same})
+                advance(1)
+        for row in rows:
+            row["speedup"] = row["episodes_per_s"] / rows[0]["episodes_per_s"]
+        write_json(stage / "bench_scale.json", {"rows": rows, "config": to_jsonable(config)})
+        (stage / "bench_scale.md").write_text(format_scale_table(rows) + "\n")
+    return config.out_dir
+
+
+def format_scale_table(rows: list[dict]) -> str:
+    lines = ["| workers | episodes | frames | seconds | of it Ray start + stop | episodes/s | speedup "
+             "| same episodes |", "|---:|---:|---:|---:|---:|---:|---:|---|"]
+    for r in rows:
+        lines.append(f"| {r['workers']} | {r['episodes']} | {r['frames']} | {r['seconds']:.1f} | "
+                     f"{r['cluster_start_stop_s']:.1f} | {r['episodes_per_s']:.3f} | {r['speedup']:.2f}x | "
+                     f"{'yes' if r['same_episodes_as_first_row'] else 'NO'} |")
+    return "\n".join(lines)
+
+
+@cli.command("scale")
+@one_line_errors
+def scale_command(
+    out: Annotated[Path, typer.Option("--out", help="Output directory (bench_scale.json, bench_scale.md).")],
+    workers: Annotated[str, typer.Option(help="Comma-separated Ray worker counts, one row each.")] = "1,2",
+    episodes: Annotated[int, typer.Option(help="Episodes per row.")] = 8,
+    batch_size: Annotated[int, typer.Option(help="Episodes per Ray task.")] = 4,
+    samples: Annotated[int, typer.Option("--samples", "-N", help="Adversary samples.")] = 100,
+    horizon: Annotated[int, typer.Option("--horizon", "-H", help="Adversary horizon, steps.")] = 15,
+    overwrite: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
+) -> None:
+    """Episodes/s of a full-order (6-DoF MuJoCo adversary) quadrotor collection on 1, 2, ... Ray workers."""
+    config = ScaleBenchConfig(out_dir=out, workers=int_list("--workers", workers), episodes=episodes,
+                              batch_size=batch_size, num_samples=samples, horizon=horizon, overwrite=overwrite)
+    path = run_scale(config)
+    typer.echo(format_scale_table(json.loads((path / "bench_scale.json").read_text())["rows"]))
+    typer.echo(f"wrote {path}/bench_scale.json")
+
+
+@dataclass(frozen=True)
+class QuadrupedBenchConfig:
+    out_dir: Path
+    robots: int = 100  # for the fall rate under random command switching
+    seconds: float = 40.0  # per robot
+    seed: int = 0
+    overwrite: bool = False
+
+    def __post_init__(self) -> None:
+        if self.robots < 1 or not self.seconds > 0:
+            raise SafegilError(f"robots={self.robots} must be >= 1 and seconds={self.seconds} > 0")
+
+
+def run_quadruped(config: QuadrupedBenchConfig) -> Path:
+    """The Go1-class trot: commanded vs achieved (v, omega) over a grid of the command box (steady part), and the
+    fall rate under random command switching every U(0.2, 1) s."""
+    from safegil_data.quadruped import model as quadruped
+    from safegil_data.quadruped.trot import COMMAND_BOX, COMMAND_RATE_HZ, simulate
+
+    grid = np.array([(v, w) for v in (-0.5, 0.0, 0.5, 1.0, 1.5) for w in (-1.0, 0.0, 1.0)])  # (15, 2)
+    with staged_output(config.out_dir, overwrite=config.overwrite) as stage:
+        with progress_bar("quadruped: tracking grid, then random switching", total=None):
+            start = time.perf_counter()
+            tracked = simulate(lambda t, prev: grid * (t >= 0.5), robots=len(grid), seconds=6.0)
+            steady = tracked["velocity"][tracked["t"] > 3.0].mean(axis=0)  # (15, 2) after ramp and settling
+            rng = np.random.default_rng(config.seed)
+            switch = rng.uniform(0.2, 1.0, config.robots)
+            (v0, v1), (w0, w1) = COMMAND_BOX
+
+            def random_targets(t, previous):
+                due = t >= switch
+                out = previous.copy()
+                out[due] = np.stack((rng.uniform(v0, v1, due.sum()), rng.uniform(w0, w1, due.sum())), axis=1)
+                switch[due] = t + rng.uniform(0.2, 1.0, due.sum())
+                return out
+
+            switching = simulate(random_targets, robots=config.robots, seconds=config.seconds)
+            seconds = time.perf_counter() - start
+        rows = [{"command": [float(a), float(b)], "achieved": [float(c), float(d)], "fell": bool(f)}
+                for (a, b), (c, d), f in zip(grid, steady, tracked["fallen"], strict=True)]
+        report = {"tracking": rows, "falls": int(switching["fallen"].sum()), "robots": config.robots,
+                  "robot_seconds": config.robots * config.seconds,
+                  "fall_rate": float(switching["fallen"].mean()),
+                  "physics": {"timestep_s": quadruped.PHYSICS_DT_S, "command_rate_hz": COMMAND_RATE_HZ,
+                              "substeps_per_command": round(1 / (COMMAND_RATE_HZ * quadruped.PHYSICS_DT_S)),
+                              "integrator": "implicitfast", "contacts": "feet (2 cm spheres) on a plane, condim 3",
+                              "joint_pd": [quadruped.KP_N_M_RAD, quadruped.KV_N_M_S_RAD]},
+                  "wall_s": seconds, "config": to_jsonable(config)}
+        write_json(stage / "bench_quadruped.json", report)
+        (stage / "bench_quadruped.md").write_text(format_quadruped_table(report) + "\n")
+    return config.out_dir
+
+
+def format_quadruped_table(report: dict) -> str:
+    lines = ["| commanded v (m/s) | commanded ω (rad/s) | achieved v | achieved ω | fell |",
+             "|---:|---:|---:|---:|---|"]
+    for r in report["tracking"]:
+        lines.append(f"| {r['command'][0]:+.1f} | {r['command'][1]:+.1f} | {r['achieved'][0]:+.2f} | "
+                     f"{r['achieved'][1]:+.2f} | {'yes' if r['fell'] else 'no'} |")
+    lines.append(f"\nRandom command switching: {report['falls']} of {report['robots']} robots fell in "
+                 f"{report['robot_seconds']:,.0f} robot-seconds.")
+    return "\n".join(lines)
+
+
+@cli.command("quadruped")
+@one_line_errors
+def quadruped_command(
+    out: Annotated[Path, typer.Option("--out", help="Output directory (bench_quadruped.json, .md).")],
+    robots: Annotated[int, typer.Option(help="Robots under random command switching.")] = 100,
+    seconds: Annotated[float, typer.Option(help="Seconds per robot.")] = 40.0,
+    seed: Annotated[int, typer.Option(help="Seed of the random commands.")] = 0,
+    overwrite: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
+) -> None:
+    """The Go1-class quadruped's trot: command tracking over the box and the fall rate under random switching."""
+    path = run_quadruped(QuadrupedBenchConfig(out_dir=out, robots=robots, seconds=seconds, seed=seed,
+                                              overwrite=overwrite))
+    typer.echo(format_quadruped_table(json.loads((path / "bench_quadruped.json").read_text())))
+    typer.echo(f"wrote {path}/bench_quadruped.json")

@@ -50,6 +50,7 @@ def collect_rows(runs: Path) -> list[dict]:
             config = report.get("config", {})
             for ckpt in report["checkpoints"]:
                 rows.append({"system": report["system"], "evaluation": _evaluation(report),
+                             "protocol": _protocol(config),
                              "primary_metric": report.get("primary_metric", "success_rate"),
                              "dynamics": config.get("dynamics", "model"),
                              "safety_filter": bool(config.get("safety_filter", False)),
@@ -72,6 +73,16 @@ def _evaluation(report: dict) -> str:
     return Path(report.get("scene_path", "scene")).stem
 
 
+def _protocol(config: dict) -> str:
+    """The settings that make two evaluations of the same scenes incomparable: starts, timeout, filter."""
+    parts = [f"{config.get('starts', '?')} starts"]
+    if config.get("max_steps"):
+        parts.append(f"<= {config['max_steps']} steps")
+    if config.get("safety_filter"):
+        parts.append(f"filter H={config.get('filter_horizon') or 'preset'} every {config.get('filter_every', 1)}")
+    return ", ".join(parts)
+
+
 def _best(members: list[dict]) -> dict:
     """The paper's "best policy" of a method (Table II): the highest primary metric, fewer collisions on ties."""
     key = members[0]["primary_metric"]
@@ -82,10 +93,15 @@ def _best(members: list[dict]) -> dict:
 def aggregate(rows: list[dict]) -> list[dict]:
     groups: dict[tuple, list[dict]] = defaultdict(list)
     for r in rows:
-        groups[(r["system"], r["evaluation"], r["dynamics"], r["safety_filter"], r["method"],
+        groups[(r["system"], r["evaluation"], r["protocol"], r["dynamics"], r["safety_filter"], r["method"],
                 r["demonstrations"])].append(r)
+    protocols: dict[tuple, set] = defaultdict(set)
+    for r in rows:
+        protocols[(r["system"], r["evaluation"])].add(r["protocol"])
     out = []
-    for (system, evaluation, dynamics, safety_filter, method, demos), members in groups.items():
+    for (system, evaluation, protocol, dynamics, safety_filter, method, demos), members in groups.items():
+        if len(protocols[(system, evaluation)]) > 1:  # the same scenes under different settings: say which
+            evaluation = f"{evaluation} ({protocol})"
         row = {"system": system, "evaluation": evaluation, "dynamics": dynamics, "safety_filter": safety_filter,
                "method": method, "demonstrations": demos, "n_seeds": len(members),
                "primary_metric": members[0]["primary_metric"], "best": _best(members)}

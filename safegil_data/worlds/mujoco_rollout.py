@@ -8,7 +8,6 @@ J = min_k l(x_k) over every sampled command sequence, exactly what MPPI maximize
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable, Sequence
 from typing import Protocol
 
@@ -43,9 +42,9 @@ def state_layout(model) -> dict[str, slice]:
 class MujocoRollout:
     """Closed-loop rollouts of M copies of one model: ``run(initial, commands)`` -> states after each command.
 
-    One ``mujoco.rollout.Rollout`` (a thread pool, one thread per core) lives as long as this object; each call
-    advances all M copies by ``physics_steps_per_update`` steps with held actuator controls, and the controller
-    runs on all M states in between (one numpy call, no loop over copies).
+    One ``mujoco.rollout.Rollout`` (a thread pool, one thread per core the process may use) lives as long as
+    this object; each call advances all M copies by ``physics_steps_per_update`` steps with held actuator
+    controls, and the controller runs on all M states in between (one numpy call, no loop over copies).
     """
 
     def __init__(self, model, controller: Controller, *, nthread: int | None = None) -> None:
@@ -60,7 +59,8 @@ class MujocoRollout:
             raise SafegilError(f"controller holds its output {per_update} physics steps, which must divide the "
                                f"{per_command} steps of one command")
         self.updates_per_command = per_command // per_update
-        threads = (os.cpu_count() or 1) if nthread is None else nthread
+        # None: as many threads as torch may use in this process (all cores, or a Ray worker's share)
+        threads = torch.get_num_threads() if nthread is None else nthread
         self.pool = mujoco.rollout.Rollout(nthread=threads if threads > 1 else 0)
         self.datas = [mujoco.MjData(model) for _ in range(max(1, threads if threads > 1 else 1))]
 

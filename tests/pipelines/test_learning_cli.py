@@ -77,6 +77,15 @@ def test_eval_and_report(trained):
     table = (trained / "report" / "report.md").read_text()
     assert "| quadrotor | quadrotor_test | model | no | BC | 4 | 2 |" in table and "expert" in table
     assert (trained / "report" / "report.png").stat().st_size > 20_000
+    # the same scene under another protocol (fewer starts) is a row of its own, labelled with its settings
+    result = invoke("eval", "--policy", "expert", "--system", "quadrotor", "--starts", "2", "--max-steps", "60",
+                    "--no-record", "--out", trained / "runs" / "expert_2")
+    assert result.exit_code == 0, result.output
+    result = invoke("report", "--runs", trained / "runs", "--out", trained / "report2")
+    assert result.exit_code == 0, result.output
+    table = (trained / "report2" / "report.md").read_text()
+    assert "| quadrotor_test (2 starts, <= 60 steps) | model | no | expert | - | 1 |" in table
+    assert "| quadrotor_test (4 starts, <= 60 steps) | model | no | expert | - | 1 |" in table
 
 
 def test_eval_with_mujoco_scene_and_safety_filter(trained):

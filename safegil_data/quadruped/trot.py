@@ -1,0 +1,115 @@
+"""A model-based trot, batched over robots: (v, omega) commands -> 12 joint targets at the command rate.
+
+2.5 Hz trot, duty factor 0.5, diagonal pairs (FR + RL, FL + RR). In stance a foot moves at -(v + omega x r)
+under its hip, in the trunk frame; in swing it travels to a Raibert landing point (half a stance stride ahead,
+corrected by the measured speed error) on a half-sine of 8 cm. The command is rate-limited inside the
+controller: without it, abrupt switches throw the robot. The controller's state (gait phase, filtered command,
+filtered velocity) is per robot, so a copy of the world copies it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from safegil_data.quadruped.model import HIP_OFFSET_M, STAND_HEIGHT_M, hips, leg_ik, sides
+
+PERIOD_S = 0.4  # 2.5 Hz
+DUTY = 0.5
+PHASE_OFFSETS = np.array([0.0, 0.5, 0.5, 0.0])  # FR, FL, RR, RL
+CLEARANCE_M = 0.08
+RAIBERT_GAIN_S = 0.03  # landing-point shift per m/s of speed error
+RATE_LIMIT = np.array([2.0, 4.0])  # m/s^2 and rad/s^2 on the command
+VELOCITY_FILTER_S = 0.1  # the trot rocks the trunk: the speed feedback is low-passed
+COMMAND_BOX = ((-0.5, 1.5), (-1.0, 1.0))  # m/s, rad/s
+
+
+def heading_velocity(qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
+    """(M, 2) forward speed along the trunk's heading and yaw rate, from free-joint qpos (M, 7), qvel (M, 6)."""
+    w, x, y, z = qpos[:, 3:7].T
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.stack((np.cos(yaw) * qvel[:, 0] + np.sin(yaw) * qvel[:, 1], qvel[:, 5]), axis=1)
+
+
+class Trot:
+    state_names = ("phase", "command_v", "command_omega", "measured_v", "measured_omega")
+
+    def __init__(self, robots: int) -> None:
+        self.memory = np.zeros((robots, len(self.state_names)))  # (M, 5) the controller's state, per robot
+        self.hips, self.sides = hips(), sides()
+
+    def __call__(self, qpos: np.ndarray, qvel: np.ndarray, target: np.ndarray, dt_s: float) -> np.ndarray:
+        """qpos (M, 19), qvel (M, 18), target (M, 2) (v, omega) -> joint targets (M, 12); advances by dt_s."""
+        mem = self.memory
+        step = RATE_LIMIT * dt_s
+        mem[:, 1:3] += np.clip(target - mem[:, 1:3], -step, step)
+        mem[:, 0] = (mem[:, 0] + dt_s / PERIOD_S) % 1.0
+        mem[:, 3:5] += (heading_velocity(qpos[:, :7], qvel[:, :6]) - mem[:, 3:5]) * min(1.0, dt_s / VELOCITY_FILTER_S)
+        v, omega = mem[:, 1], mem[:, 2]
+        stance_s = PERIOD_S * DUTY
+        joints = np.empty((len(v), 12))
+        for leg in range(4):  # four legs, each vectorized over robots
+            s = (mem[:, 0] + PHASE_OFFSETS[leg]) % 1.0
+            hip = self.hips[leg]
+            half = np.stack((v - omega * hip[1], omega * hip[0]), axis=1) * stance_s / 2  # (M, 2)
+            in_stance = s < DUTY
+            u = np.where(in_stance, s / DUTY, (s - DUTY) / (1 - DUTY))  # progress through stance or swing
+            land = half + RAIBERT_GAIN_S * np.stack((mem[:, 3] - v, np.zeros_like(v)), axis=1)
+            blend = ((1 - np.cos(math.pi * u)) / 2)[:, None]
+            xy = np.where(in_stance[:, None], half * (1 - 2 * u[:, None]), -half + (land + half) * blend)
+            z = -STAND_HEIGHT_M + np.where(in_stance, 0.0, CLEARANCE_M * np.sin(math.pi * u))
+            foot = np.stack((xy[:, 0], self.sides[leg] * HIP_OFFSET_M + xy[:, 1], z), axis=1)
+            joints[:, 3 * leg:3 * leg + 3] = leg_ik(foot, self.sides[leg])
+        return joints
+
+
+FALL_HEIGHT_M = 0.15  # trunk center below this, or
+FALL_UPRIGHT = 0.5  # the trunk's z axis this far from vertical (cos 60 degrees): fallen
+COMMAND_RATE_HZ = 50
+
+
+def simulate(targets, robots: int, seconds: float, *, nthread: int = 0) -> dict:
+    """Walk ``robots`` copies for ``seconds`` on flat ground; ``targets(t, previous (M, 2)) -> (M, 2)`` gives each
+    robot's (v, omega) command at time t. One mujoco.rollout call per 50 Hz command. Returns per-command logs:
+    ``t`` (T,), ``velocity`` (T, M, 2), ``command`` (T, M, 2), and ``fallen`` (M,) with ``fall_time_s``."""
+    import mujoco
+    import mujoco.rollout
+
+    from safegil_data.quadruped.model import PHYSICS_DT_S, quadruped_mjcf, standing_joints
+
+    model = mujoco.MjModel.from_xml_string(quadruped_mjcf())
+    data = mujoco.MjData(model)
+    data.qpos[2], data.qpos[3], data.qpos[7:] = STAND_HEIGHT_M + 0.02, 1.0, standing_joints()
+    mujoco.mj_forward(model, data)
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    initial = np.empty(mujoco.mj_stateSize(model, spec))
+    mujoco.mj_getState(model, data, initial, spec)
+    qpos, qvel = slice(1, 1 + model.nq), slice(1 + model.nq, 1 + model.nq + model.nv)
+    substeps = round(1 / (COMMAND_RATE_HZ * PHYSICS_DT_S))
+    dt = substeps * PHYSICS_DT_S
+    state = np.tile(initial, (robots, 1))
+    out = np.empty((robots, substeps, len(initial)))
+    control = np.empty((robots, substeps, model.nu))
+    sensors = np.empty((robots, substeps, 0))
+    controller, command = Trot(robots), np.zeros((robots, 2))
+    log = {"t": [], "velocity": [], "command": []}
+    fall_time = np.full(robots, np.nan)
+    with mujoco.rollout.Rollout(nthread=nthread) as pool:
+        datas = [mujoco.MjData(model) for _ in range(max(1, nthread))]
+        for k in range(round(seconds / dt)):
+            t = k * dt
+            command = targets(t, command)
+            control[:] = controller(state[:, qpos], state[:, qvel], command, dt)[:, None]
+            pool.rollout([model] * robots, datas, state, control, nstep=substeps, state=out, sensordata=sensors,
+                         skip_checks=True)
+            state = out[:, -1].copy()
+            pose = state[:, qpos]  # (M, 19): trunk position, quaternion (w, x, y, z), joints
+            upright = 1 - 2 * (pose[:, 4] ** 2 + pose[:, 5] ** 2)  # z component of the trunk's z axis
+            down = (pose[:, 2] < FALL_HEIGHT_M) | (upright < FALL_UPRIGHT)
+            fall_time[down & np.isnan(fall_time)] = t + dt
+            log["t"].append(t + dt)
+            log["velocity"].append(heading_velocity(state[:, qpos][:, :7], state[:, qvel][:, :6]))
+            log["command"].append(command.copy())
+    return {"t": np.array(log["t"]), "velocity": np.array(log["velocity"]), "command": np.array(log["command"]),
+            "fallen": ~np.isnan(fall_time), "fall_time_s": fall_time}
