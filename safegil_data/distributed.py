@@ -52,12 +52,17 @@ def ray_cluster(config: ClusterConfig) -> Iterator[object]:
         ray.shutdown()
 
 
-def _collect_wave(collection, lo: int, hi: int, threads: int) -> list:
+def _collect_wave(collection, lo: int, hi: int, torch_threads: int, simulator_threads: int) -> list:
     import torch
 
     from safegil_data.collection import collect
+    from safegil_data.worlds.mujoco_rollout import set_simulator_threads
 
-    torch.set_num_threads(threads)
+    # torch keeps the driver's thread count: a batch-1 matrix product (the last episode of a wave running alone)
+    # rounds differently with another count, and the dataset must not depend on the number of workers. The
+    # simulator's threads, which change no result, are the worker's share of the cores.
+    torch.set_num_threads(torch_threads)
+    set_simulator_threads(simulator_threads)
     return collect(collection, start=lo, stop=hi)
 
 
@@ -65,12 +70,14 @@ def collect_on_cluster(collection, cluster: ClusterConfig, *, start: int, on_epi
                        on_step: Callable[[int], None], on_finish: Callable[[str], None]) -> None:
     """Episodes start..E-1 as one Ray task per wave of ``batch_size``; results reach ``on_episode`` in order."""
     with ray_cluster(cluster) as ray:
+        import torch
+
         slots = max(1, int(ray.cluster_resources().get("CPU", 1)))
-        threads = max(1, (os.cpu_count() or 1) // slots)
+        share = max(1, (os.cpu_count() or 1) // slots)
         task = ray.remote(num_cpus=1, max_retries=TASK_RETRIES)(_collect_wave)
         waves = [(lo, min(lo + collection.batch_size, collection.episodes))
                  for lo in range(start, collection.episodes, collection.batch_size)]
-        refs = [task.remote(collection, lo, hi, threads) for lo, hi in waves]
+        refs = [task.remote(collection, lo, hi, torch.get_num_threads(), share) for lo, hi in waves]
         for ref in refs:  # in episode order, whatever order they finish in
             for episode in ray.get(ref):
                 on_step(episode.length)

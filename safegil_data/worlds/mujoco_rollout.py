@@ -39,6 +39,18 @@ def state_layout(model) -> dict[str, slice]:
     return layout
 
 
+_SIMULATOR_THREADS: int | None = None  # None: torch's thread count of this process
+
+
+def set_simulator_threads(threads: int | None) -> None:
+    """Threads of every MuJoCo pool built after this call in this process (a Ray worker sets its share).
+
+    The result never depends on it: each copy is stepped on its own, whatever thread runs it.
+    """
+    global _SIMULATOR_THREADS
+    _SIMULATOR_THREADS = threads
+
+
 class MujocoRollout:
     """Closed-loop rollouts of M copies of one model: ``run(initial, commands)`` -> states after each command.
 
@@ -59,8 +71,7 @@ class MujocoRollout:
             raise SafegilError(f"controller holds its output {per_update} physics steps, which must divide the "
                                f"{per_command} steps of one command")
         self.updates_per_command = per_command // per_update
-        # None: as many threads as torch may use in this process (all cores, or a Ray worker's share)
-        threads = torch.get_num_threads() if nthread is None else nthread
+        threads = nthread if nthread is not None else _SIMULATOR_THREADS or torch.get_num_threads()
         self.pool = mujoco.rollout.Rollout(nthread=threads if threads > 1 else 0)
         self.datas = [mujoco.MjData(model) for _ in range(max(1, threads if threads > 1 else 1))]
 
