@@ -66,7 +66,7 @@ def test_bad_inputs_are_one_line_errors_and_write_nothing(pair, tmp_path):
 def test_an_interrupted_collection_leaves_nothing_that_looks_complete(tmp_path, monkeypatch):
     import pipelines.collect as stage
 
-    def interrupted(config, on_episode=None, on_step=None, on_finish=None):
+    def interrupted(config, on_episode=None, on_step=None, on_finish=None, **kwargs):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(stage, "collect", interrupted)
