@@ -10,7 +10,22 @@ import torch
 from safegil_data.scenes import SceneBatch
 
 
-class System(ABC):
+class BoxControls:
+    """Box control bounds ``u_low`` <= u <= ``u_high`` (nu,), seen by the adversary as center and half-range."""
+
+    u_low: torch.Tensor
+    u_high: torch.Tensor
+
+    @property
+    def u_center(self) -> torch.Tensor:
+        return (self.u_high + self.u_low) / 2  # (nu,)
+
+    @property
+    def u_half_range(self) -> torch.Tensor:
+        return (self.u_high - self.u_low) / 2  # (nu,)
+
+
+class System(BoxControls, ABC):
     """Discrete-time dynamics ``x' = f(x, u)`` with box control bounds and a safety margin ``l(x)``.
 
     Every tensor is float32 and batch-first; the system holds no per-episode state, so one instance serves
@@ -41,14 +56,6 @@ class System(ABC):
     @property
     def nu(self) -> int:
         return len(self.control_names)
-
-    @property
-    def u_center(self) -> torch.Tensor:
-        return (self.u_high + self.u_low) / 2  # (nu,)
-
-    @property
-    def u_half_range(self) -> torch.Tensor:
-        return (self.u_high - self.u_low) / 2  # (nu,)
 
     @abstractmethod
     def step(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:

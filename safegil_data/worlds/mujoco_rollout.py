@@ -16,6 +16,7 @@ import torch
 
 from safegil_data.errors import SafegilError
 from safegil_data.scenes import SceneBatch
+from safegil_data.systems.base import BoxControls
 
 
 class Controller(Protocol):
@@ -128,7 +129,7 @@ class MujocoRollout:
         return state
 
 
-class MujocoDynamics:
+class MujocoDynamics(BoxControls):
     """The black box as the MPPI kernel sees it: full physics states (float64) and a box of commands.
 
     ``margin(states (B, ..., nstate), scenes) -> (B, ...)`` and ``lift(x (B, nx)) -> (B, nstate)`` are the only
@@ -149,14 +150,6 @@ class MujocoDynamics:
         self.u_low, self.u_high = u_low.float(), u_high.float()  # (nu,)
         self.margin, self.lift = margin, lift
         self.nx, self.nu = self.rollout.nstate, len(self.control_names)
-
-    @property
-    def u_center(self) -> torch.Tensor:
-        return (self.u_high + self.u_low) / 2  # (nu,)
-
-    @property
-    def u_half_range(self) -> torch.Tensor:
-        return (self.u_high - self.u_low) / 2  # (nu,)
 
     def adversary_state(self, x: torch.Tensor) -> torch.Tensor:
         """The state the adversary copies into its samples, from the task state x (B, nx_task)."""
