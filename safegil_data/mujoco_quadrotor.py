@@ -105,12 +105,13 @@ class CascadeController:
     """``cascade_thrusts`` on full physics states of the one-quadrotor model, updated every physics step."""
 
     physics_steps_per_update = 1  # the onboard loops run at the physics rate
+    memory_size = 0  # PD loops on the current state only
 
     def __init__(self, dt_s: float, layout: dict[str, slice]) -> None:
         self.physics_steps_per_command = max(1, round(dt_s / PHYSICS_DT_S))
         self.qpos, self.qvel = layout["qpos"], layout["qvel"]
 
-    def __call__(self, state: np.ndarray, command: np.ndarray) -> np.ndarray:
+    def __call__(self, state: np.ndarray, command: np.ndarray, memory: np.ndarray) -> np.ndarray:
         return cascade_thrusts(state[:, self.qpos], state[:, self.qvel], command)  # (M, 4)
 
 

@@ -24,9 +24,11 @@ class Controller(Protocol):
 
     physics_steps_per_command: int  # physics steps per control step of the task (dt / timestep)
     physics_steps_per_update: int  # physics steps the actuator controls are held for (1 = every step)
+    memory_size: int  # values of controller state per copy (gait phase, filters); 0 for a memoryless loop
 
-    def __call__(self, state: np.ndarray, command: np.ndarray) -> np.ndarray:
-        """state (M, nstate) full physics states, command (M, nu) -> actuator controls (M, nctrl)."""
+    def __call__(self, state: np.ndarray, command: np.ndarray, memory: np.ndarray) -> np.ndarray:
+        """state (M, nstate) full physics states, command (M, nu), memory (M, memory_size) updated in place ->
+        actuator controls (M, nctrl)."""
 
 
 def state_layout(model) -> dict[str, slice]:
@@ -79,26 +81,33 @@ class MujocoRollout:
     def close(self) -> None:
         self.pool.close()
 
+    @property
+    def width(self) -> int:
+        """Values per copy of a world state: the full physics state, then the controller's memory."""
+        return self.nstate + self.controller.memory_size
+
     def run(self, initial: np.ndarray, commands: np.ndarray) -> np.ndarray:
-        """initial (M, nstate), commands (M, H, nu) -> full states after each of the H commands (M, H, nstate)."""
+        """initial (M, width), commands (M, H, nu) -> world states after each of the H commands (M, H, width)."""
         copies, horizon, _ = commands.shape
         hold = self.controller.physics_steps_per_update
-        out = np.empty((copies, horizon, self.nstate))
+        out = np.empty((copies, horizon, self.width))
         buffers = [np.empty((copies, hold, self.nstate)), np.empty((copies, hold, self.nstate))]
         control = np.empty((copies, hold, self.model.nu))
         sensors = np.empty((copies, hold, self.nsensor))
-        state = np.ascontiguousarray(initial, dtype=np.float64)  # (M, nstate)
+        memory = np.array(initial[:, self.nstate:], dtype=np.float64)  # (M, memory_size) a copy: updated in place
+        state = np.ascontiguousarray(initial[:, :self.nstate], dtype=np.float64)  # (M, nstate)
         models = [self.model] * copies  # skip_checks takes one model per copy (no singleton expansion)
         turn = 0
         for k in range(horizon):
             command = commands[:, k]  # (M, nu)
             for _ in range(self.updates_per_command):
-                control[:] = self.controller(state, command)[:, None]  # (M, hold, nctrl) held
+                control[:] = self.controller(state, command, memory)[:, None]  # (M, hold, nctrl) held
                 self.pool.rollout(models, self.datas, state, control, nstep=hold, state=buffers[turn],
                                   sensordata=sensors, skip_checks=True)
                 state = buffers[turn][:, -1]  # (M, nstate) a view; the next call writes the other buffer
                 turn ^= 1
-            out[:, k] = state
+            out[:, k, :self.nstate] = state
+            out[:, k, self.nstate:] = memory
         return out
 
     def raw_steps_per_s(self, copies: int, steps: int, min_time_s: float = 1.0) -> float:
@@ -130,7 +139,8 @@ class MujocoRollout:
 
 
 class MujocoDynamics(BoxControls):
-    """The black box as the MPPI kernel sees it: full physics states (float64) and a box of commands.
+    """The black box as the MPPI kernel sees it: world states (float64: the full physics state, then the
+    controller's memory, so the N samples copy both) and a box of commands.
 
     ``margin(states (B, ..., nstate), scenes) -> (B, ...)`` and ``lift(x (B, nx)) -> (B, nstate)`` are the only
     task-specific parts; the scene enters only through the margin, so one model serves every scene.
@@ -149,7 +159,7 @@ class MujocoDynamics(BoxControls):
         self.control_names = tuple(control_names)
         self.u_low, self.u_high = u_low.float(), u_high.float()  # (nu,)
         self.margin, self.lift = margin, lift
-        self.nx, self.nu = self.rollout.nstate, len(self.control_names)
+        self.nx, self.nu = self.rollout.width, len(self.control_names)
 
     def adversary_state(self, x: torch.Tensor) -> torch.Tensor:
         """The state the adversary copies into its samples, from the task state x (B, nx_task)."""
@@ -168,7 +178,8 @@ class MujocoDynamics(BoxControls):
 
     def describe(self) -> dict:
         controller = self.rollout.controller
-        return {"name": self.name, "simulator": "mujoco", "nstate": self.nx,
+        return {"name": self.name, "simulator": "mujoco", "nstate": self.rollout.nstate,
+                "controller_memory": controller.memory_size,
                 "physics_timestep_s": float(self.rollout.model.opt.timestep),
                 "physics_steps_per_command": controller.physics_steps_per_command,
                 "physics_steps_per_update": controller.physics_steps_per_update}

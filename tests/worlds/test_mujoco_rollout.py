@@ -97,9 +97,9 @@ def test_heading_at_a_cylinder_both_adversaries_push_into_it(quadrotor, full):
 
 def test_a_controller_hold_that_does_not_divide_a_command_is_refused(full):
     class Odd:
-        physics_steps_per_command, physics_steps_per_update = 33, 2
+        physics_steps_per_command, physics_steps_per_update, memory_size = 33, 2, 0
 
-        def __call__(self, state, command):  # pragma: no cover - never reached
+        def __call__(self, state, command, memory):  # pragma: no cover - never reached
             raise AssertionError
 
     with pytest.raises(Exception, match="must divide the 33 steps"):
@@ -109,3 +109,28 @@ def test_a_controller_hold_that_does_not_divide_a_command_is_refused(full):
 def test_compile_is_refused_for_a_simulator(full):
     with pytest.raises(Exception, match="is a simulator"):
         MPPIAdversary(full, MPPIConfig(num_samples=8, horizon=2, top_k=2), compile=True)
+
+
+def test_controller_memory_is_part_of_the_world_state_the_samples_copy(full):
+    """A controller with memory (here a filtered command, as the quadruped's rate limit): a world state copied
+    mid-rollout, memory included, continues exactly as the rollout did; without the memory it does not."""
+    from safegil_data.mujoco_quadrotor import cascade_thrusts
+
+    class Filtered:
+        physics_steps_per_command, physics_steps_per_update, memory_size = 33, 1, 2
+
+        def __call__(self, state, command, memory):
+            memory += 0.05 * (command - memory)  # (M, 2) in place
+            return cascade_thrusts(state[:, 1:8], state[:, 8:14], memory)
+
+    kernel = MujocoRollout(full.rollout.model, Filtered(), nthread=0)
+    x = torch.tensor([[0.0, 2.5, 1.0, 0.0], [0.5, 1.0, 0.5, -0.3]])
+    initial = np.concatenate((full.adversary_state(x).numpy(), np.zeros((2, 2))), axis=1)  # (2, nstate + 2)
+    commands = np.random.default_rng(0).uniform(-0.15, 0.15, (2, 8, 2))
+    whole = kernel.run(initial, commands)  # (2, 8, nstate + 2)
+    assert whole.shape == (2, 8, kernel.nstate + 2) and np.abs(whole[:, -1, -2:]).max() > 0.01
+    resumed = kernel.run(whole[:, 3], commands[:, 4:])
+    assert np.array_equal(resumed, whole[:, 4:])
+    forgetful = whole[:, 3].copy()
+    forgetful[:, -2:] = 0.0
+    assert not np.allclose(kernel.run(forgetful, commands[:, 4:])[:, :, 1:3], whole[:, 4:, 1:3], atol=1e-4)
