@@ -234,6 +234,9 @@ def collect_command(
     adversary_dynamics: Annotated[str, typer.Option(
         help="What the adversary's samples roll out: model (the system's own model) or a simulator the system "
              "offers (quadrotor: mujoco, the 6-DoF MuJoCo quadrotor).")] = "model",
+    dynamics: Annotated[str, typer.Option(
+        help="What the episodes run in: model, or a simulator the system offers (the same names as "
+             "--adversary-dynamics); the expert keeps planning on the model.")] = "model",
     record: Annotated[bool, typer.Option(help="Write the Rerun recording (safegil/recording.rrd).")] = True,
     repo_id: Annotated[str | None, typer.Option(help="Dataset repo id; default local/<system>_<method>.")] = None,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing dataset directory.")] = False,
@@ -250,7 +253,7 @@ def collect_command(
     collection = CollectionConfig(system=system, method=method, episodes=episodes, seed=seed, scene=scene,
                                   track=track, d_bar_max_fraction=d_bar_max, max_steps=max_steps,
                                   batch_size=batch_size, device=device, compile=compile,
-                                  adversary_dynamics=adversary_dynamics)
+                                  adversary_dynamics=adversary_dynamics, dynamics=dynamics)
     hidden = int_list("--dagger-hidden", dagger_hidden)
     dagger = DaggerConfig(rounds=rounds, beta=beta, train_steps=dagger_steps, hidden_dims=hidden)
     dart = DartConfig(rounds=rounds, alpha=alpha, train_steps=dagger_steps, hidden_dims=hidden)

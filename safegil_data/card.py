@@ -27,7 +27,7 @@ def write_card(root: Path, repo_id: str, system: TaskSystem, resolved, summary: 
         "d_bar_max_fraction_of_u_bar": resolved.d_bar_max_fraction,
         "adversary_mppi": resolved.adversary.to_dict() if uses_adversary else None,
         **({"adversary_dynamics": config.adversary_dynamics} if uses_adversary else {}),
-        "expert_mpc": resolved.expert.__dict__, "max_steps": resolved.max_steps,
+        "expert_mpc": resolved.expert.__dict__, "max_steps": resolved.max_steps, "dynamics": config.dynamics,
         "scene": "fixed: " + str(config.scene) if config.scene else "sampled per episode",
         **({"track": system.describe()["track"]} if system.track_bound else {}),
     }

@@ -22,6 +22,7 @@ from safegil_data.methods import method_names as registered_methods
 from safegil_data.mppi import MPPIConfig
 from safegil_data.registry import make_track_aware_system, system_names
 from safegil_data.scenes import Scene, SceneBatch, load_scene, validate_task_scene
+from safegil_data.systems.base import WorldState
 from safegil_data.systems.task import ExpertConfig, TaskSystem
 
 TERMINATIONS = ("collision", "success", "timeout")
@@ -48,6 +49,8 @@ class CollectionConfig:
     device: str = "cpu"
     compile: bool = False  # torch.compile the adversary's rollout
     adversary_dynamics: str = "model"  # what the adversary rolls out: the system's model, or its simulator (mujoco)
+    dynamics: str = "model"  # what the episodes run in: the system's model, or its simulator (the expert keeps
+    # planning on the model; sensors and the dataset see the simulator's state projected to the task state)
 
     def __post_init__(self) -> None:
         system = self.make_system()  # validates the name (and that only the racecar gets a track)
@@ -72,6 +75,9 @@ class CollectionConfig:
         if self.adversary_dynamics not in choices:
             raise SafegilError(f"adversary dynamics {self.adversary_dynamics!r} is not offered by system "
                                f"{self.system!r}; choose one of: {', '.join(choices)}")
+        if self.dynamics not in choices:
+            raise SafegilError(f"dynamics {self.dynamics!r} is not offered by system {self.system!r}; choose one of: "
+                               f"{', '.join(choices)}")
         if self.compile and self.adversary_dynamics != "model":
             raise SafegilError(f"--compile compiles a torch model's rollout; adversary dynamics "
                                f"{self.adversary_dynamics!r} is a simulator: drop --compile")
@@ -183,6 +189,8 @@ def collect(config: CollectionConfig, on_episode: Callable[[Episode], None] | No
     injector = make_injector("none" if actor is not None else config.method, system, d_bar_max, device, **options)
     expert = system.make_expert(resolved.expert, device)
     seeds = episode_seeds(config.seed, config.episodes)
+    world = system.adversary_dynamics()[config.dynamics]()
+    world = None if world is system else world  # the system's own step, or a simulator world
     episodes: list[Episode] = []
     stop = config.episodes if stop is None else stop
     if not 0 <= start <= stop <= config.episodes:
@@ -190,7 +198,7 @@ def collect(config: CollectionConfig, on_episode: Callable[[Episode], None] | No
     for lo in range(start, stop, config.batch_size):
         wave = list(range(lo, min(lo + config.batch_size, stop)))
         for episode in _run_wave(system, expert, injector, resolved, wave, seeds, fixed_scene, device, on_step,
-                                 on_finish, actor):
+                                 on_finish, actor, world):
             episode.index += first_index
             episodes.append(episode)
             if on_episode is not None:
@@ -201,7 +209,7 @@ def collect(config: CollectionConfig, on_episode: Callable[[Episode], None] | No
 def _run_wave(system: TaskSystem, expert, injector, resolved: ResolvedCollection,
               wave: list[int], seeds: list[int], fixed_scene: Scene | None, device: torch.device,
               on_step: Callable[[int], None] | None, on_finish: Callable[[str], None] | None,
-              actor: Actor | None = None) -> list[Episode]:
+              actor: Actor | None = None, world=None) -> list[Episode]:
     randoms = [_EpisodeRandom(seeds[i]) for i in wave]
     scene_list = [fixed_scene if fixed_scene is not None else system.sample_scene(r.numpy) for r in randoms]
     starts = np.stack([system.sample_start(r.numpy, s) for r, s in zip(randoms, scene_list, strict=True)])
@@ -225,6 +233,7 @@ def _run_wave(system: TaskSystem, expert, injector, resolved: ResolvedCollection
     x = torch.from_numpy(starts).to(device)  # (A, nx)
     plan = expert.initial_plan(count)  # (A, H, nu)
     inj_state = injector.initial_state(count)
+    full = None if world is None else world.lift(x)  # (A, width) the simulator's states, when the episodes run in one
     for t in range(steps):
         rows = active.tolist()
         scenes = scenes_all.index(active)
@@ -232,7 +241,8 @@ def _run_wave(system: TaskSystem, expert, injector, resolved: ResolvedCollection
         obs = system.observe(x, scenes, task.goals)  # (A, n_obs)
         margin = system.margin(x[:, None, :], scenes)[:, 0]  # (A,)
         label, plan = expert.act(x, scenes, task, plan, [randoms[i].expert for i in rows])  # (A, nu)
-        d, bound, inj_state = injector.disturb(x, scenes, [randoms[i].injector for i in rows], inj_state)
+        d, bound, inj_state = injector.disturb(x, scenes, [randoms[i].injector for i in rows], inj_state,
+                                               None if world is None else WorldState(world.name, full))
         if actor is not None:
             applied = system.clip_control(actor(x, obs, label, [randoms[i].injector for i in rows]))  # (A, nu)
             d = applied - label  # (A, nu) how far the actor strayed from the expert
@@ -242,7 +252,11 @@ def _run_wave(system: TaskSystem, expert, injector, resolved: ResolvedCollection
                            ("applied_action", applied), ("disturbance_bound", bound)):
             buffers[key][rows, t] = value.cpu().numpy()
         buffers["safety_margin"][rows, t] = margin.cpu().numpy()
-        x = system.step(x, applied)  # (A, nx)
+        if world is None:
+            x = system.step(x, applied)  # (A, nx)
+        else:
+            full = world.step(full, applied)  # (A, width)
+            x = world.project(full).to(device)  # (A, nx)
         collided = system.margin(x[:, None, :], scenes)[:, 0] <= 0  # (A,)
         succeeded = system.success(x, task.goals) & ~collided  # (A,)
         done = collided | succeeded | (t + 1 >= steps)  # (A,)
@@ -259,6 +273,7 @@ def _run_wave(system: TaskSystem, expert, injector, resolved: ResolvedCollection
                     on_finish(termination[i])
             keep = torch.nonzero(~done)[:, 0]  # (A',)
             active, x, plan = active[keep], x[keep], plan[keep]
+            full = None if full is None else full[keep.cpu()]
             inj_state = None if inj_state is None else inj_state[keep]
         if active.numel() == 0:
             break

@@ -15,7 +15,7 @@ from safegil_data.errors import SafegilError
 from safegil_data.methods import MethodInfo, register_method
 from safegil_data.mppi import MPPIAdversary, MPPIConfig, RolloutModel, shift_warm_start
 from safegil_data.scenes import SceneBatch
-from safegil_data.systems.base import System
+from safegil_data.systems.base import System, WorldState
 
 _INJECTORS: dict[str, type[Injector]] = {}
 
@@ -51,8 +51,10 @@ class Injector(ABC):
 
     @abstractmethod
     def disturb(self, x: torch.Tensor, scenes: SceneBatch, generators: Sequence[torch.Generator],
-                state: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
-        """x (B, nx) -> disturbance (B, nu), bound used (B, nu), next state."""
+                state: torch.Tensor | None, world: WorldState | None = None
+                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """x (B, nx) -> disturbance (B, nu), bound used (B, nu), next state. ``world``: the simulator's own state
+        when the episodes run in one (an adversary on that simulator starts its samples from it)."""
 
     def _uniform(self, generators: Sequence[torch.Generator], width: int) -> torch.Tensor:
         """(B, width) U(0, 1) draws, one row from each episode's generator."""
@@ -64,7 +66,7 @@ class Injector(ABC):
 class NoInjector(Injector):
     """Vanilla behavior-cloning data: the expert's own actions."""
 
-    def disturb(self, x, scenes, generators, state):
+    def disturb(self, x, scenes, generators, state, world=None):
         zeros = torch.zeros(x.shape[0], self.system.nu, device=self.device)  # (B, nu)
         return zeros, zeros, state
 
@@ -74,7 +76,7 @@ class NoInjector(Injector):
 class UniformInjector(Injector):
     """d ~ U(-d_bar_max, d_bar_max) per dimension and step."""
 
-    def disturb(self, x, scenes, generators, state):
+    def disturb(self, x, scenes, generators, state, world=None):
         u = self._uniform(generators, self.system.nu)  # (B, nu)
         bound = self.d_bar_max.expand(x.shape[0], -1)  # (B, nu)
         return (2 * u - 1) * bound, bound, state
@@ -88,7 +90,7 @@ class GaussianInjector(Injector):
 
     std_fraction = 0.5
 
-    def disturb(self, x, scenes, generators, state):
+    def disturb(self, x, scenes, generators, state, world=None):
         z = torch.stack([torch.randn(self.system.nu, generator=g) for g in generators]).to(self.device)  # (B, nu)
         bound = self.d_bar_max.expand(x.shape[0], -1)  # (B, nu)
         return torch.maximum(torch.minimum(z * self.std_fraction * bound, bound), -bound), bound, state
@@ -107,11 +109,11 @@ class MPCSafeGILInjector(Injector):
         self.dynamics = system if dynamics is None else dynamics()  # what the N samples are rolled out through
         self.adversary = MPPIAdversary(self.dynamics, mppi, device=device, compile=compile)
 
-    def disturb(self, x, scenes, generators, state):
+    def disturb(self, x, scenes, generators, state, world=None):
         fraction = self._uniform(generators, 1)  # (B, 1) one draw per episode and step
         d_bar = fraction * self.d_bar_max  # (B, nu)
-        result = self.adversary.solve(self.dynamics.adversary_state(x), scenes, d_bar, generator=list(generators),
-                                      warm_start=state)
+        result = self.adversary.solve(self.dynamics.adversary_state(x, world), scenes, d_bar,
+                                      generator=list(generators), warm_start=state)
         return result.disturbance, d_bar, shift_warm_start(result.sequence)
 
 

@@ -139,9 +139,13 @@ def full_order_dynamics(system: PlanarQuadrotor, nthread: int | None = None):
         full[:, qvel.start + 0:qvel.start + 2] = x[:, 2:4].double().cpu()
         return full
 
+    def project(states: torch.Tensor) -> torch.Tensor:
+        """Full states -> (px, py, vx, vy), float32: the task state of the 4D model."""
+        return torch.cat((states[:, qpos][:, 0:2], states[:, qvel][:, 0:2]), dim=1).float()
+
     return MujocoDynamics("quadrotor_6dof", model, CascadeController(system.dt, layout),
                           control_names=system.control_names, u_low=system.u_low, u_high=system.u_high,
-                          margin=margin, lift=lift, nthread=nthread)
+                          margin=margin, lift=lift, project=project, nthread=nthread)
 
 
 class MujocoQuadrotorPlant:

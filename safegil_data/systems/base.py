@@ -3,11 +3,20 @@
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from dataclasses import dataclass
 from typing import ClassVar
 
 import torch
 
 from safegil_data.scenes import SceneBatch
+
+
+@dataclass(frozen=True)
+class WorldState:
+    """The state of B episodes in a simulator world: its name and (B, width) states (physics, then memory)."""
+
+    name: str
+    states: torch.Tensor
 
 
 class BoxControls:
@@ -86,8 +95,9 @@ class System(BoxControls, ABC):
             states.append(self.step(states[-1], controls[:, k]))  # (B, nx)
         return torch.stack(states, dim=1)  # (B, T + 1, nx)
 
-    def adversary_state(self, x: torch.Tensor) -> torch.Tensor:
-        """The state the adversary's samples start from, given the task state x (B, nx): x itself for a model."""
+    def adversary_state(self, x: torch.Tensor, world: WorldState | None = None) -> torch.Tensor:
+        """The state the adversary's samples start from, given the task state x (B, nx): x itself for a model
+        (also when the episodes run in a simulator: the model sees the task state)."""
         return x
 
     def clip_control(self, u: torch.Tensor) -> torch.Tensor:

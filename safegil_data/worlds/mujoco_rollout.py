@@ -16,7 +16,7 @@ import torch
 
 from safegil_data.errors import SafegilError
 from safegil_data.scenes import SceneBatch
-from safegil_data.systems.base import BoxControls
+from safegil_data.systems.base import BoxControls, WorldState
 
 
 class Controller(Protocol):
@@ -142,8 +142,10 @@ class MujocoDynamics(BoxControls):
     """The black box as the MPPI kernel sees it: world states (float64: the full physics state, then the
     controller's memory, so the N samples copy both) and a box of commands.
 
-    ``margin(states (B, ..., nstate), scenes) -> (B, ...)`` and ``lift(x (B, nx)) -> (B, nstate)`` are the only
-    task-specific parts; the scene enters only through the margin, so one model serves every scene.
+    ``margin(states (B, ..., width), scenes) -> (B, ...)``, ``lift(x (B, nx)) -> (B, width)`` and
+    ``project(states (B, width)) -> x (B, nx)`` (the task state: what the expert, the sensors and the dataset see)
+    are the only task-specific parts; the scene enters only through the margin, so one model serves every scene.
+    It is also a world: ``collect --dynamics`` steps episodes through ``step``.
     """
 
     state_dtype = torch.float64
@@ -153,17 +155,26 @@ class MujocoDynamics(BoxControls):
 
     def __init__(self, name: str, model, controller: Controller, *, control_names: Sequence[str],
                  u_low: torch.Tensor, u_high: torch.Tensor, margin: Callable[[torch.Tensor, SceneBatch], torch.Tensor],
-                 lift: Callable[[torch.Tensor], torch.Tensor], nthread: int | None = None) -> None:
+                 lift: Callable[[torch.Tensor], torch.Tensor], project: Callable[[torch.Tensor], torch.Tensor],
+                 nthread: int | None = None) -> None:
         self.name = name
         self.rollout = MujocoRollout(model, controller, nthread=nthread)
         self.control_names = tuple(control_names)
         self.u_low, self.u_high = u_low.float(), u_high.float()  # (nu,)
-        self.margin, self.lift = margin, lift
+        self.margin, self.lift, self.project = margin, lift, project
         self.nx, self.nu = self.rollout.width, len(self.control_names)
 
-    def adversary_state(self, x: torch.Tensor) -> torch.Tensor:
-        """The state the adversary copies into its samples, from the task state x (B, nx_task)."""
-        return self.lift(x)  # (B, nstate)
+    def adversary_state(self, x: torch.Tensor, world: WorldState | None = None) -> torch.Tensor:
+        """The state the adversary copies into its samples: this simulator's own state when the episodes run in it,
+        else the task state x (B, nx_task) lifted."""
+        if world is not None and world.name == self.name:
+            return world.states  # (B, width)
+        return self.lift(x)  # (B, width)
+
+    def step(self, states: torch.Tensor, command: torch.Tensor) -> torch.Tensor:
+        """The world's own step, for episodes that run in it: states (B, width), command (B, nu) -> (B, width)."""
+        out = self.rollout.run(states.detach().cpu().double().numpy(), command.detach().cpu().double()[:, None].numpy())
+        return torch.from_numpy(out[:, 0])  # (B, width)
 
     def min_margin_along(self, x0: torch.Tensor, controls: torch.Tensor, scenes: SceneBatch) -> torch.Tensor:
         """x0 (B, nstate), controls (B, N, H, nu) -> (B, N): min over k in {0..H} of l(x_k) through the simulator."""

@@ -116,6 +116,7 @@ CASES = [
      "adversary dynamics 'mujoco' is not offered by system 'unicycle'; choose one of: model"),
     (["collect", "--system", "quadrotor", "--method", "mpc-safegil", "--episodes", "1", "--out", "OUT",
       "--adversary-dynamics", "mujoco", "--compile"], "is a simulator: drop --compile"),
+    ([*COLLECT, "--dynamics", "nope"], "dynamics 'nope' is not offered by system 'unicycle'; choose one of: model"),
     (["collect", "--system", "racecar", "--method", "dagger", "--episodes", "1", "--beta", "2", "--out", "OUT"],
      "beta=2.0"),
     (["collect", "--system", "racecar", "--method", "dagger", "--episodes", "1", "--rounds", "0", "--out", "OUT"],

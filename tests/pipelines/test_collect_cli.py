@@ -118,3 +118,29 @@ def test_full_order_adversary_collection_is_recorded_reproducible_and_in_the_loo
     # Same seeds, same expert: the rollouts start alike, and the simulator's d* differs from the model's somewhere.
     assert full["observation.state"].iloc[0].tolist() == model["observation.state"].iloc[0].tolist()
     assert not all((a == b).all() for a, b in zip(full["disturbance"], model["disturbance"], strict=False))
+
+
+def test_episodes_can_run_in_the_mujoco_world_with_the_adversary_on_its_own_state(tmp_path):
+    """--dynamics mujoco: the episodes step through the 6-DoF quadrotor (the expert still plans on the 4D model);
+    with --adversary-dynamics mujoco the adversary starts its samples from the world's full state."""
+    pytest.importorskip("mujoco")
+    base = ["collect", "--system", "quadrotor", "--method", "mpc-safegil", "--episodes", "2", "--max-steps", "20",
+            "--samples", "16", "--horizon", "5", "--top-k", "4", "--no-record"]
+    runs = {"world": ["--dynamics", "mujoco", "--adversary-dynamics", "mujoco"],
+            "again": ["--dynamics", "mujoco", "--adversary-dynamics", "mujoco"], "model": []}
+    for name, extra in runs.items():
+        result = invoke(*base, *extra, "--out", tmp_path / name)
+        assert result.exit_code == 0, result.output
+    config = json.loads((tmp_path / "world" / "safegil" / "config.json").read_text())["config"]
+    assert config["dynamics"] == "mujoco" and config["adversary_dynamics"] == "mujoco"
+    assert '"dynamics": "mujoco"' in (tmp_path / "world" / "README.md").read_text()
+
+    def states(name):
+        frames = pd.concat(pd.read_parquet(p) for p in sorted((tmp_path / name / "data").rglob("*.parquet")))
+        return frames["observation.environment_state"].tolist()
+
+    world, again, model = states("world"), states("again"), states("model")
+    assert [list(s) for s in world] == [list(s) for s in again]
+    assert list(world[0]) == list(model[0])  # the same start
+    steps = zip(world[1:5], model[1:5], strict=True)
+    assert any(abs(a - b) > 1e-3 for s, m in steps for a, b in zip(s, m, strict=True))  # the attitude loop's lag
