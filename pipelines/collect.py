@@ -99,6 +99,8 @@ def run(config: CollectConfig) -> Path:
                     _record(recorder, system, episode)
 
             label = f"collect {config.collection.system} / {config.collection.method}"
+            if config.cluster.enabled:
+                label += f" on Ray ({config.cluster.address or f'{config.cluster.workers} local workers'})"
             total = config.collection.episodes * (config.rounds_settings.rounds if on_policy else 1)
             with collection_progress(label, total) as counts:
                 if on_policy:  # written once all rounds are in: the aggregate is the dataset
