@@ -2,9 +2,9 @@
 
 2.5 Hz trot, duty factor 0.5, diagonal pairs (FR + RL, FL + RR). In stance a foot moves at -(v + omega x r)
 under its hip, in the trunk frame; in swing it travels to a Raibert landing point (half a stance stride ahead,
-corrected by the measured speed error) on a half-sine of 8 cm. The command is rate-limited inside the
-controller: without it, abrupt switches throw the robot. The controller's state (gait phase, filtered command,
-filtered velocity) is per robot, so a copy of the world copies it.
+shifted by the measured forward speed error and the measured sideways speed) on a half-sine of 8 cm. The
+command is rate-limited inside the controller: without it, abrupt switches throw the robot. The controller's
+state (gait phase, filtered command, filtered velocity) is per robot, so a copy of the world copies it.
 """
 
 from __future__ import annotations
@@ -20,20 +20,26 @@ DUTY = 0.5
 PHASE_OFFSETS = np.array([0.0, 0.5, 0.5, 0.0])  # FR, FL, RR, RL
 CLEARANCE_M = 0.08
 RAIBERT_GAIN_S = 0.03  # landing-point shift per m/s of speed error
+LATERAL_GAIN_S = 0.15  # the same, sideways (there is no sideways command): it catches the slide of fast turns
 RATE_LIMIT = np.array([2.0, 4.0])  # m/s^2 and rad/s^2 on the command
 VELOCITY_FILTER_S = 0.1  # the trot rocks the trunk: the speed feedback is low-passed
 COMMAND_BOX = ((-0.5, 1.5), (-1.0, 1.0))  # m/s, rad/s
 
 
-def heading_velocity(qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
-    """(M, 2) forward speed along the trunk's heading and yaw rate, from free-joint qpos (M, 7), qvel (M, 6)."""
+def heading_velocity(qpos: np.ndarray, qvel: np.ndarray, *, lateral: bool = False) -> np.ndarray:
+    """(M, 2) forward speed along the trunk's heading and yaw rate, from free-joint qpos (M, 7), qvel (M, 6);
+    ``lateral``: (M, 3) with the sideways speed (to the left) last."""
     w, x, y, z = qpos[:, 3:7].T
     yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return np.stack((np.cos(yaw) * qvel[:, 0] + np.sin(yaw) * qvel[:, 1], qvel[:, 5]), axis=1)
+    c, s = np.cos(yaw), np.sin(yaw)
+    out = [c * qvel[:, 0] + s * qvel[:, 1], qvel[:, 5]]
+    if lateral:
+        out.append(-s * qvel[:, 0] + c * qvel[:, 1])
+    return np.stack(out, axis=1)
 
 
 class Trot:
-    state_names = ("phase", "command_v", "command_omega", "measured_v", "measured_omega")
+    state_names = ("phase", "command_v", "command_omega", "measured_v", "measured_omega", "measured_lateral")
 
     def __init__(self, robots: int) -> None:
         self.memory = np.zeros((robots, len(self.state_names)))  # (M, 5) the controller's state, per robot
@@ -45,7 +51,8 @@ class Trot:
         step = RATE_LIMIT * dt_s
         mem[:, 1:3] += np.clip(target - mem[:, 1:3], -step, step)
         mem[:, 0] = (mem[:, 0] + dt_s / PERIOD_S) % 1.0
-        mem[:, 3:5] += (heading_velocity(qpos[:, :7], qvel[:, :6]) - mem[:, 3:5]) * min(1.0, dt_s / VELOCITY_FILTER_S)
+        measured = heading_velocity(qpos[:, :7], qvel[:, :6], lateral=True)  # (M, 3)
+        mem[:, 3:6] += (measured - mem[:, 3:6]) * min(1.0, dt_s / VELOCITY_FILTER_S)
         v, omega = mem[:, 1], mem[:, 2]
         stance_s = PERIOD_S * DUTY
         joints = np.empty((len(v), 12))
@@ -55,7 +62,8 @@ class Trot:
             half = np.stack((v - omega * hip[1], omega * hip[0]), axis=1) * stance_s / 2  # (M, 2)
             in_stance = s < DUTY
             u = np.where(in_stance, s / DUTY, (s - DUTY) / (1 - DUTY))  # progress through stance or swing
-            land = half + RAIBERT_GAIN_S * np.stack((mem[:, 3] - v, np.zeros_like(v)), axis=1)
+            # Raibert: land ahead of the neutral point by the speed error, forward and sideways (no sideways command)
+            land = half + np.stack((RAIBERT_GAIN_S * (mem[:, 3] - v), LATERAL_GAIN_S * mem[:, 5]), axis=1)
             blend = ((1 - np.cos(math.pi * u)) / 2)[:, None]
             xy = np.where(in_stance[:, None], half * (1 - 2 * u[:, None]), -half + (land + half) * blend)
             z = -STAND_HEIGHT_M + np.where(in_stance, 0.0, CLEARANCE_M * np.sin(math.pi * u))

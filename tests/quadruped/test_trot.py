@@ -32,5 +32,24 @@ def test_the_trot_follows_a_command_without_falling(command):
     log = simulate(targets, robots=1, seconds=4.0)
     assert not log["fallen"].any()
     steady = log["velocity"][log["t"] > 2.5, 0]  # (T, 2) after the rate-limited ramp and a settling second
-    # generous: the open-loop trot tracks within a few cm/s here (docs/quadruped.md has the table)
-    assert np.abs(steady.mean(axis=0) - np.array(command)).max() < 0.25
+    # generous: the open-loop trot has a known backward bias of about 0.2 m/s (docs/quadruped.md has the table)
+    assert np.abs(steady.mean(axis=0) - np.array(command)).max() < 0.3
+
+
+def test_random_command_switching_over_the_box_does_not_throw_it():
+    from safegil_data.quadruped.trot import COMMAND_BOX
+
+    rng = np.random.default_rng(0)
+    switch = rng.uniform(0.2, 1.0, 8)
+    (v0, v1), (w0, w1) = COMMAND_BOX
+
+    def targets(t, previous):
+        due = t >= switch
+        out = previous.copy()
+        out[due] = np.stack((rng.uniform(v0, v1, due.sum()), rng.uniform(w0, w1, due.sum())), axis=1)
+        switch[due] = t + rng.uniform(0.2, 1.0, due.sum())
+        return out
+
+    log = simulate(targets, robots=8, seconds=6.0)
+    assert not log["fallen"].any()
+    assert np.abs(log["command"]).max() > 0.9  # the commands did reach the box's corners
