@@ -23,6 +23,7 @@ from safegil_data.evaluation import (
     rollout,
 )
 from safegil_data.figures import plot_rollouts
+from safegil_data.methods import method_info
 from safegil_data.outputs import check_not_overlapping, staged_output, to_jsonable, write_json
 from safegil_data.progress import progress_bar
 from safegil_data.provenance import checkpoint_provenance
@@ -213,6 +214,9 @@ def run(config: EvalConfig) -> Path:
             for ckpt in ckpts:
                 metrics, results = evaluate_checkpoint(config, cases, ckpt)
                 metrics.update(checkpoint_provenance(ckpt))
+                if metrics.get("method"):  # what the report calls it, so that it needs no method's code to know
+                    info = method_info(metrics["method"])
+                    metrics.update(method_label=info.label, method_order=info.order)
                 per_checkpoint.append((metrics, results))
                 advance(1)
         summary = {k: float(np.mean([m[k] for m, _ in per_checkpoint])) for k in RATES}

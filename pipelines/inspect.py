@@ -93,9 +93,9 @@ def _stats(data: dict) -> dict:
 
 
 def _plot(path: Path, datasets: list[dict]) -> None:
-    from safegil_data.figures import _pyplot
+    from safegil_data.pyplot import pyplot
 
-    plt = _pyplot()
+    plt = pyplot()
     colors = ["tab:orange", "tab:gray", "tab:blue", "tab:green"]
     fig, axes = plt.subplots(2, 3, figsize=(15, 8), constrained_layout=True)
     hi = max(np.quantile(d["margin"], 0.99) for d in datasets)

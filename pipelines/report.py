@@ -19,12 +19,17 @@ from safegil_data.outputs import check_not_overlapping, staged_output, write_jso
 METRICS = ("success_rate", "collision_rate", "timeout_rate", "mean_min_margin_m", "mean_distance_m")
 
 
+# (label, order) per method as the evaluations stored them: reading them back spares the report importing every
+# method's implementation (torch) just for its name; older metrics.json without them fall back to the registry.
+_STORED: dict[str, tuple[str, int]] = {}
+
+
 def _label(method: str) -> str:
-    return method_info(method).label
+    return _STORED[method][0] if method in _STORED else method_info(method).label
 
 
 def _order(method: str) -> int:
-    return method_info(method).order
+    return _STORED[method][1] if method in _STORED else method_info(method).order
 
 
 @dataclass(frozen=True)
@@ -49,6 +54,8 @@ def collect_rows(runs: Path) -> list[dict]:
             report = json.loads(path.read_text())
             config = report.get("config", {})
             for ckpt in report["checkpoints"]:
+                if ckpt.get("method") and ckpt.get("method_label") is not None:
+                    _STORED[ckpt["method"]] = (str(ckpt["method_label"]), int(ckpt["method_order"]))
                 rows.append({"system": report["system"], "evaluation": _evaluation(report),
                              "protocol": _protocol(config),
                              "primary_metric": report.get("primary_metric", "success_rate"),
@@ -141,9 +148,9 @@ def markdown(table: list[dict]) -> str:
 
 
 def plot(path: Path, table: list[dict]) -> None:
-    from safegil_data.figures import _pyplot
+    from safegil_data.pyplot import pyplot
 
-    plt = _pyplot()
+    plt = pyplot()
     settings = sorted({(r["system"], r["evaluation"], r["dynamics"], r["safety_filter"]) for r in table})
     fig, axes = plt.subplots(len(settings), 2, figsize=(11, 4 * len(settings)), squeeze=False,
                              constrained_layout=True)

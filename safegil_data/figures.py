@@ -1,4 +1,4 @@
-"""Matplotlib figures (PNG). Matplotlib is imported lazily with the Agg backend: no display needed."""
+"""Matplotlib figures (PNG) of scenes and rollouts; pyplot comes from ``safegil_data.pyplot`` (Agg, lazily)."""
 
 from __future__ import annotations
 
@@ -6,17 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
+from safegil_data.pyplot import pyplot
 from safegil_data.recording import NEGATIVE_RGB, OBSTACLE_RGB, POSITIVE_RGB
 from safegil_data.scenes import Scene
-
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def _rgb(color: tuple[int, int, int]) -> tuple[float, ...]:
@@ -26,7 +18,7 @@ def _rgb(color: tuple[int, int, int]) -> tuple[float, ...]:
 def plot_disturbance_fields(path: Path, scene: Scene, bounds, positions: np.ndarray, d_hj: np.ndarray,
                             d_mppi: np.ndarray, zero_gradient: np.ndarray, *, theta: float, title: str) -> Path:
     """The paper's Fig. 2: HJ and MPPI disturbance directions on one heading slice, side by side."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 5.3), constrained_layout=True)
     (x0, x1), (y0, y1) = bounds
     size = (300 / np.sqrt(max(len(positions), 1))) ** 2  # marker area (pt^2) that tiles the lattice
@@ -62,7 +54,7 @@ def plot_rollouts(path: Path, panels: list[tuple], *, title: str) -> Path:
     """Evaluation rollouts over each scene (cylinders, or a track's edges), colored by outcome; crosses mark
     where collisions happened. panels: (scene, outlines, paths, outcomes, name) per scene, paths per rollout
     (T, 2) positions in meters."""
-    plt = _pyplot()
+    plt = pyplot()
     columns = min(len(panels), 3)
     rows = -(-len(panels) // columns)
     fig, axes = plt.subplots(rows, columns, figsize=(8 if columns == 1 else 5.5 * columns, 6 if rows == 1 else

@@ -54,5 +54,7 @@ def method_names() -> list[str]:
 
 def method_info(name: str) -> MethodInfo:
     """The registered method, or a plain description of an unknown name (a report of someone else's runs)."""
+    if name in _METHODS:  # registered already (the expert always is): no need to import every method's code
+        return _METHODS[name]
     _load_builtin()
     return _METHODS.get(name) or MethodInfo(name, name, name, len(_METHODS) + 1)

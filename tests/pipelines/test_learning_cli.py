@@ -1,6 +1,9 @@
 """train -> eval -> report end to end at tiny sizes, through the CLI."""
 
 import json
+import os
+import subprocess
+import sys
 
 import pytest
 import torch
@@ -86,6 +89,14 @@ def test_eval_and_report(trained):
     table = (trained / "report2" / "report.md").read_text()
     assert "| quadrotor_test (2 starts, <= 60 steps) | model | no | expert | - | 1 |" in table
     assert "| quadrotor_test (4 starts, <= 60 steps) | model | no | expert | - | 1 |" in table
+    # the report reads each method's name from the metrics: it needs no method's code, and no torch
+    script = ("import sys; from pathlib import Path; from pipelines.report import ReportConfig, run; "
+              f"run(ReportConfig(runs=Path({str(trained / 'runs')!r}), out_dir=Path({str(trained / 'report3')!r}))); "
+              "assert 'torch' not in sys.modules, 'torch was imported'")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          env={**os.environ, "SAFEGIL_QUIET": "1"})
+    assert done.returncode == 0, done.stderr
+    assert (trained / "report3" / "report.md").read_text() == table
 
 
 def test_eval_with_mujoco_scene_and_safety_filter(trained):
