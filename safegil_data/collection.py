@@ -141,6 +141,15 @@ class Episode:
         return len(self.action)
 
 
+def episode_waves(config: CollectionConfig, start: int = 0, stop: int | None = None) -> list[tuple[int, int]]:
+    """[lo, hi) ranges of at most ``batch_size`` episodes covering start..stop-1: the waves simulated side by side
+    (in one process, or one Ray task each)."""
+    stop = config.episodes if stop is None else stop
+    if not 0 <= start <= stop <= config.episodes:
+        raise SafegilError(f"episodes [{start}, {stop}) must lie in [0, episodes={config.episodes}]")
+    return [(lo, min(lo + config.batch_size, stop)) for lo in range(start, stop, config.batch_size)]
+
+
 def episode_seeds(seed: int, episodes: int) -> list[int]:
     """One independent 63-bit seed per episode (numpy SeedSequence spawning)."""
     children = np.random.SeedSequence(seed).spawn(episodes)
@@ -192,11 +201,8 @@ def collect(config: CollectionConfig, on_episode: Callable[[Episode], None] | No
     world = system.adversary_dynamics()[config.dynamics]()
     world = None if world is system else world  # the system's own step, or a simulator world
     episodes: list[Episode] = []
-    stop = config.episodes if stop is None else stop
-    if not 0 <= start <= stop <= config.episodes:
-        raise SafegilError(f"episodes [{start}, {stop}) must lie in [0, episodes={config.episodes}]")
-    for lo in range(start, stop, config.batch_size):
-        wave = list(range(lo, min(lo + config.batch_size, stop)))
+    for lo, hi in episode_waves(config, start, stop):
+        wave = list(range(lo, hi))
         for episode in _run_wave(system, expert, injector, resolved, wave, seeds, fixed_scene, device, on_step,
                                  on_finish, actor, world):
             episode.index += first_index

@@ -72,12 +72,13 @@ def collect_on_cluster(collection, cluster: ClusterConfig, *, start: int, on_epi
     with ray_cluster(cluster) as ray:
         import torch
 
+        from safegil_data.collection import episode_waves
+
         slots = max(1, int(ray.cluster_resources().get("CPU", 1)))
         share = max(1, (os.cpu_count() or 1) // slots)
         task = ray.remote(num_cpus=1, max_retries=TASK_RETRIES)(_collect_wave)
-        waves = [(lo, min(lo + collection.batch_size, collection.episodes))
-                 for lo in range(start, collection.episodes, collection.batch_size)]
-        refs = [task.remote(collection, lo, hi, torch.get_num_threads(), share) for lo, hi in waves]
+        refs = [task.remote(collection, lo, hi, torch.get_num_threads(), share)
+                for lo, hi in episode_waves(collection, start)]
         for ref in refs:  # in episode order, whatever order they finish in
             for episode in ray.get(ref):
                 on_step(episode.length)

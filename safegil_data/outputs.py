@@ -51,6 +51,11 @@ def check_not_overlapping(out_dir: Path, inputs: Iterable[Path | str | None]) ->
                                "inside it); choose an output outside every input")
 
 
+def journal_pieces(area: Path) -> int:
+    """Finished pieces in a staging area's journal (0 when it has none): what ``--resume`` would continue from."""
+    return sum(1 for _ in (area / JOURNAL).glob("*.pkl"))
+
+
 def _area_is_live(area: Path) -> tuple[bool, str]:
     """(live, pid) of a staging area: live while its run holds the lock."""
     try:
@@ -87,7 +92,7 @@ def claim_staging_areas(out_dir: Path, *, keep_journals: bool = False) -> list[P
         if live:
             raise SafegilError(f"another run (pid {pid}) is writing {str(out_dir)!r} (staging area {area.name}); "
                                "wait for it to finish or choose another --out")
-        (journaled if keep_journals and (area / JOURNAL).is_dir() else stale).append(area)
+        (journaled if keep_journals and journal_pieces(area) else stale).append(area)
     for area in stale:
         _restore_replaced(area, out_dir)
         shutil.rmtree(area, ignore_errors=True)
@@ -129,7 +134,7 @@ def locked_area(out_dir: Path, kind: str, *, take_over: Path | None = None,
         os.pwrite(fd, str(os.getpid()).encode(), 0)
         yield area
     except BaseException:
-        if keep_journal and any((area / JOURNAL).glob("*.pkl")):
+        if keep_journal and journal_pieces(area):
             os.close(fd)
             fd = -1
             print(f"note: the finished pieces stay in {str(area)!r}; rerun with --resume to continue from them",
@@ -161,8 +166,7 @@ def staged_output(out_dir: Path, *, overwrite: bool = False, create: bool = True
     # first: it may put back an output a killed run had moved aside
     journaled = claim_staging_areas(out_dir, keep_journals=resume is not None)
     if journaled and not resume:
-        pieces = sum(1 for _ in (journaled[0] / JOURNAL).glob("*.pkl"))
-        raise SafegilError(f"a killed run left {pieces} finished piece(s) of {str(out_dir)!r} in "
+        raise SafegilError(f"a killed run left {journal_pieces(journaled[0])} finished piece(s) of {str(out_dir)!r} in "
                            f"{str(journaled[0])!r}; pass --resume to continue from them, or delete that directory "
                            "to start over")
     if len(journaled) > 1:
