@@ -39,15 +39,22 @@ def heading_velocity(qpos: np.ndarray, qvel: np.ndarray, *, lateral: bool = Fals
 
 
 class Trot:
-    state_names = ("phase", "command_v", "command_omega", "measured_v", "measured_omega", "measured_lateral")
+    """A ``worlds.mujoco_rollout.Controller``: joint targets once per 50 Hz command, held by the joint PD."""
 
-    def __init__(self, robots: int) -> None:
-        self.memory = np.zeros((robots, len(self.state_names)))  # (M, 5) the controller's state, per robot
+    state_names = ("phase", "command_v", "command_omega", "measured_v", "measured_omega", "measured_lateral")
+    memory_size = len(state_names)  # per robot, carried in the world state
+
+    def __init__(self, layout: dict[str, slice]) -> None:
+        from safegil_data.quadruped.model import PHYSICS_DT_S
+
+        self.physics_steps_per_command = self.physics_steps_per_update = round(1 / (COMMAND_RATE_HZ * PHYSICS_DT_S))
+        self.dt_s = self.physics_steps_per_command * PHYSICS_DT_S
+        self.qpos, self.qvel = layout["qpos"], layout["qvel"]
         self.hips, self.sides = hips(), sides()
 
-    def __call__(self, qpos: np.ndarray, qvel: np.ndarray, target: np.ndarray, dt_s: float) -> np.ndarray:
-        """qpos (M, 19), qvel (M, 18), target (M, 2) (v, omega) -> joint targets (M, 12); advances by dt_s."""
-        mem = self.memory
+    def __call__(self, state: np.ndarray, target: np.ndarray, mem: np.ndarray) -> np.ndarray:
+        """state (M, nstate), target (M, 2) (v, omega), mem (M, 6) advanced in place -> joint targets (M, 12)."""
+        qpos, qvel, dt_s = state[:, self.qpos], state[:, self.qvel], self.dt_s
         step = RATE_LIMIT * dt_s
         mem[:, 1:3] += np.clip(target - mem[:, 1:3], -step, step)
         mem[:, 0] = (mem[:, 0] + dt_s / PERIOD_S) % 1.0
@@ -79,45 +86,41 @@ COMMAND_RATE_HZ = 50
 
 def simulate(targets, robots: int, seconds: float, *, nthread: int = 0) -> dict:
     """Walk ``robots`` copies for ``seconds`` on flat ground; ``targets(t, previous (M, 2)) -> (M, 2)`` gives each
-    robot's (v, omega) command at time t. One mujoco.rollout call per 50 Hz command. Returns per-command logs:
+    robot's (v, omega) command at time t. The MuJoCo black box steps them, one command at a time, with the trot
+    as its controller (its memory in the world state). Returns per-command logs:
     ``t`` (T,), ``velocity`` (T, M, 2), ``command`` (T, M, 2), and ``fallen`` (M,) with ``fall_time_s``."""
     import mujoco
-    import mujoco.rollout
 
-    from safegil_data.quadruped.model import PHYSICS_DT_S, quadruped_mjcf, standing_joints
+    from safegil_data.quadruped.model import quadruped_mjcf, standing_joints
+    from safegil_data.worlds.mujoco_rollout import MujocoRollout, state_layout
 
     model = mujoco.MjModel.from_xml_string(quadruped_mjcf())
     data = mujoco.MjData(model)
     data.qpos[2], data.qpos[3], data.qpos[7:] = STAND_HEIGHT_M + 0.02, 1.0, standing_joints()
     mujoco.mj_forward(model, data)
-    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-    initial = np.empty(mujoco.mj_stateSize(model, spec))
-    mujoco.mj_getState(model, data, initial, spec)
-    qpos, qvel = slice(1, 1 + model.nq), slice(1 + model.nq, 1 + model.nq + model.nv)
-    substeps = round(1 / (COMMAND_RATE_HZ * PHYSICS_DT_S))
-    dt = substeps * PHYSICS_DT_S
-    state = np.tile(initial, (robots, 1))
-    out = np.empty((robots, substeps, len(initial)))
-    control = np.empty((robots, substeps, model.nu))
-    sensors = np.empty((robots, substeps, 0))
-    controller, command = Trot(robots), np.zeros((robots, 2))
+    layout = state_layout(model)
+    controller = Trot(layout)
+    kernel = MujocoRollout(model, controller, nthread=nthread)
+    initial = np.zeros(kernel.width)  # the full physics state, then the trot's memory (zero: phase 0, at rest)
+    mujoco.mj_getState(model, data, initial[:kernel.nstate], mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    world = np.tile(initial, (robots, 1))  # (M, width)
+    qpos, qvel = layout["qpos"], layout["qvel"]
+    command = np.zeros((robots, 2))
     log = {"t": [], "velocity": [], "command": []}
     fall_time = np.full(robots, np.nan)
-    with mujoco.rollout.Rollout(nthread=nthread) as pool:
-        datas = [mujoco.MjData(model) for _ in range(max(1, nthread))]
-        for k in range(round(seconds / dt)):
-            t = k * dt
+    try:
+        for k in range(round(seconds / controller.dt_s)):
+            t = k * controller.dt_s
             command = targets(t, command)
-            control[:] = controller(state[:, qpos], state[:, qvel], command, dt)[:, None]
-            pool.rollout([model] * robots, datas, state, control, nstep=substeps, state=out, sensordata=sensors,
-                         skip_checks=True)
-            state = out[:, -1].copy()
-            pose = state[:, qpos]  # (M, 19): trunk position, quaternion (w, x, y, z), joints
+            world = kernel.run(world, command[:, None])[:, 0]  # (M, width) one command later
+            pose = world[:, qpos]  # (M, 19): trunk position, quaternion (w, x, y, z), joints
             upright = 1 - 2 * (pose[:, 4] ** 2 + pose[:, 5] ** 2)  # z component of the trunk's z axis
             down = (pose[:, 2] < FALL_HEIGHT_M) | (upright < FALL_UPRIGHT)
-            fall_time[down & np.isnan(fall_time)] = t + dt
-            log["t"].append(t + dt)
-            log["velocity"].append(heading_velocity(state[:, qpos][:, :7], state[:, qvel][:, :6]))
+            fall_time[down & np.isnan(fall_time)] = t + controller.dt_s
+            log["t"].append(t + controller.dt_s)
+            log["velocity"].append(heading_velocity(pose[:, :7], world[:, qvel][:, :6]))
             log["command"].append(command.copy())
+    finally:
+        kernel.close()
     return {"t": np.array(log["t"]), "velocity": np.array(log["velocity"]), "command": np.array(log["command"]),
             "fallen": ~np.isnan(fall_time), "fall_time_s": fall_time}
