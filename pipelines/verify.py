@@ -320,7 +320,7 @@ def _free_states(system, rng: np.random.Generator, n: int, max_margin_m: float):
         scene = system.sample_scene(rng)
         one = SceneBatch.from_scenes([scene])
         for _ in range(100):
-            x = system.sample_state(rng, scene).astype(np.float32)
+            x = np.asarray(system.sample_state(rng, scene), torch.empty((), dtype=system.state_dtype).numpy().dtype)
             if 0 < float(system.margin(torch.from_numpy(x)[None, None], one)[0, 0]) <= max_margin_m:
                 scenes.append(scene)
                 states.append(x)
@@ -357,11 +357,12 @@ def run_full_order(config: FullOrderConfig) -> Path:
 
     system = make_system(config.system)
     choices = system.adversary_dynamics()
-    if config.dynamics not in choices or config.dynamics == "model":
-        offered = [n for n in choices if n != "model"]
+    reduced = system.reduced_order_dynamics
+    if config.dynamics not in choices or config.dynamics == reduced:
+        offered = [n for n in choices if n != reduced]
         raise SafegilError(f"system {config.system!r} offers no full-order adversary dynamics {config.dynamics!r}; "
                            f"offered: {', '.join(offered) or 'none'}")
-    paper = config.paper or system.preset.adversary
+    paper = config.paper or system.paper_adversary or system.preset.adversary
     fraction = system.preset.d_bar_max_fraction if config.d_bar_fraction is None else config.d_bar_fraction
     with staged_output(config.out_dir, overwrite=config.overwrite) as stage:
         from safegil_data.outputs import to_jsonable
@@ -375,13 +376,13 @@ def run_full_order(config: FullOrderConfig) -> Path:
         d_bar = (fraction * system.u_half_range).expand(len(x), -1).contiguous()  # (n, nu)
         noise_seeds = [int(s) for s in noise_ss.generate_state(len(x), np.uint32)]
         budget_seeds = [int(s) for s in budget_ss.generate_state(len(x), np.uint32)]
-        full = choices[config.dynamics]()
+        full, model = choices[config.dynamics](), choices[reduced]()
         runs = {}
         # The model runs are cheap: a second noise draw of the paper setting is the sampling-noise ceiling of any
         # comparison between independent draws, and the budget in the model predicts the simulator's.
-        for name, dynamics, mppi, seeds in (("model_paper", system, paper, noise_seeds),
-                                            ("model_paper_redraw", system, paper, budget_seeds),
-                                            ("model_budget", system, config.budget, budget_seeds),
+        for name, dynamics, mppi, seeds in (("model_paper", model, paper, noise_seeds),
+                                            ("model_paper_redraw", model, paper, budget_seeds),
+                                            ("model_budget", model, config.budget, budget_seeds),
                                             ("full_paper", full, paper, noise_seeds),
                                             ("full_budget", full, config.budget, budget_seeds)):
             adversary = MPPIAdversary(dynamics, mppi)

@@ -48,8 +48,9 @@ class CollectionConfig:
     batch_size: int = 128  # episodes simulated side by side
     device: str = "cpu"
     compile: bool = False  # torch.compile the adversary's rollout
-    adversary_dynamics: str = "model"  # what the adversary rolls out: the system's model, or its simulator (mujoco)
-    dynamics: str = "model"  # what the episodes run in: the system's model, or its simulator (the expert keeps
+    adversary_dynamics: str | None = None  # what the adversary rolls out: the system's model, or its simulator
+    # (mujoco); None = the system's default (the resolved name is recorded)
+    dynamics: str | None = None  # what the episodes run in: the system's model, or its simulator (the expert keeps
     # planning on the model; sensors and the dataset see the simulator's state projected to the task state)
 
     def __post_init__(self) -> None:
@@ -72,13 +73,17 @@ class CollectionConfig:
             raise SafegilError(f"batch_size={self.batch_size} must be >= 1")
         object.__setattr__(self, "device", check_device(self.device))  # the resolved name is recorded
         choices = system.adversary_dynamics()
+        for key in ("adversary_dynamics", "dynamics"):
+            if getattr(self, key) is None:
+                object.__setattr__(self, key, system.default_dynamics)
         if self.adversary_dynamics not in choices:
             raise SafegilError(f"adversary dynamics {self.adversary_dynamics!r} is not offered by system "
                                f"{self.system!r}; choose one of: {', '.join(choices)}")
-        if self.dynamics not in choices:
+        worlds = system.worlds()
+        if self.dynamics not in worlds:
             raise SafegilError(f"dynamics {self.dynamics!r} is not offered by system {self.system!r}; choose one of: "
-                               f"{', '.join(choices)}")
-        if self.compile and self.adversary_dynamics != "model":
+                               f"{', '.join(worlds)}")
+        if self.compile and self.adversary_dynamics != "model":  # the name only: nothing is built before this
             raise SafegilError(f"--compile compiles a torch model's rollout; adversary dynamics "
                                f"{self.adversary_dynamics!r} is a simulator: drop --compile")
         if self.scene is not None:
@@ -198,7 +203,7 @@ def collect(config: CollectionConfig, on_episode: Callable[[Episode], None] | No
     injector = make_injector("none" if actor is not None else config.method, system, d_bar_max, device, **options)
     expert = system.make_expert(resolved.expert, device)
     seeds = episode_seeds(config.seed, config.episodes)
-    world = system.adversary_dynamics()[config.dynamics]()
+    world = system.worlds()[config.dynamics]()
     world = None if world is system else world  # the system's own step, or a simulator world
     episodes: list[Episode] = []
     for lo, hi in episode_waves(config, start, stop):

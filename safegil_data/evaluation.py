@@ -190,14 +190,15 @@ def rollout(system: TaskSystem, controller: Controller, starts: np.ndarray, scen
     the default is the model itself (``ModelPlant``), MuJoCo plants live in ``safegil_data.mujoco_scene``.
     """
     plant = plant or ModelPlant(system)
-    plant.reset(np.asarray(starts, np.float32))
+    starts = np.asarray(starts, torch.empty((), dtype=system.state_dtype).numpy().dtype)  # (B, nx)
+    plant.reset(starts)
     batch = len(starts)
     scenes_all = SceneBatch.from_scenes([scene] * batch, device=device)
     task_all = system.task_batch([scene], device)
     task_all = TaskBatch(task_all.goals.expand(batch, -1), task_all.fields.expand(batch, -1, -1))
-    x = torch.from_numpy(np.asarray(starts, np.float32)).to(device)  # (A, nx)
+    x = torch.from_numpy(starts).to(device)  # (A, nx)
     active = torch.arange(batch, device=device)
-    states = [[s] for s in np.asarray(starts, np.float32)]
+    states = [[s] for s in starts]
     observations: list[list] = [[] for _ in range(batch)]
     actions: list[list] = [[] for _ in range(batch)]
     outcome, steps = [""] * batch, np.zeros(batch, np.int64)

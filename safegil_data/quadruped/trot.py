@@ -44,11 +44,14 @@ class Trot:
     state_names = ("phase", "command_v", "command_omega", "measured_v", "measured_omega", "measured_lateral")
     memory_size = len(state_names)  # per robot, carried in the world state
 
-    def __init__(self, layout: dict[str, slice]) -> None:
+    def __init__(self, layout: dict[str, slice], command_period_s: float = 1 / 50) -> None:
+        """``command_period_s``: how long a task's command is held; the trot updates at 50 Hz within it."""
         from safegil_data.quadruped.model import PHYSICS_DT_S
 
-        self.physics_steps_per_command = self.physics_steps_per_update = round(1 / (COMMAND_RATE_HZ * PHYSICS_DT_S))
-        self.dt_s = self.physics_steps_per_command * PHYSICS_DT_S
+        self.physics_steps_per_update = round(1 / (COMMAND_RATE_HZ * PHYSICS_DT_S))
+        self.physics_steps_per_command = self.physics_steps_per_update * max(
+            1, round(command_period_s * COMMAND_RATE_HZ))
+        self.dt_s = self.physics_steps_per_update * PHYSICS_DT_S  # one update of the gait
         self.qpos, self.qvel = layout["qpos"], layout["qvel"]
         self.hips, self.sides = hips(), sides()
 
@@ -84,6 +87,12 @@ FALL_UPRIGHT = 0.5  # the trunk's z axis this far from vertical (cos 60 degrees)
 COMMAND_RATE_HZ = 50
 
 
+def is_fallen(pose):
+    """pose (..., >= 7): trunk position and quaternion (w, x, y, z) -> fallen (...) bool; numpy or torch."""
+    upright = 1 - 2 * (pose[..., 4] ** 2 + pose[..., 5] ** 2)  # z component of the trunk's z axis
+    return (pose[..., 2] < FALL_HEIGHT_M) | (upright < FALL_UPRIGHT)
+
+
 def simulate(targets, robots: int, seconds: float, *, nthread: int = 0) -> dict:
     """Walk ``robots`` copies for ``seconds`` on flat ground; ``targets(t, previous (M, 2)) -> (M, 2)`` gives each
     robot's (v, omega) command at time t. The MuJoCo black box steps them, one command at a time, with the trot
@@ -114,8 +123,7 @@ def simulate(targets, robots: int, seconds: float, *, nthread: int = 0) -> dict:
             command = targets(t, command)
             world = kernel.run(world, command[:, None])[:, 0]  # (M, width) one command later
             pose = world[:, qpos]  # (M, 19): trunk position, quaternion (w, x, y, z), joints
-            upright = 1 - 2 * (pose[:, 4] ** 2 + pose[:, 5] ** 2)  # z component of the trunk's z axis
-            down = (pose[:, 2] < FALL_HEIGHT_M) | (upright < FALL_UPRIGHT)
+            down = is_fallen(pose)
             fall_time[down & np.isnan(fall_time)] = t + controller.dt_s
             log["t"].append(t + controller.dt_s)
             log["velocity"].append(heading_velocity(pose[:, :7], world[:, qvel][:, :6]))

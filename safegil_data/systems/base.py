@@ -37,7 +37,8 @@ class BoxControls:
 class System(BoxControls, ABC):
     """Discrete-time dynamics ``x' = f(x, u)`` with box control bounds and a safety margin ``l(x)``.
 
-    Every tensor is float32 and batch-first; the system holds no per-episode state, so one instance serves
+    Every tensor is batch-first, states in ``state_dtype`` (float32 unless a simulator needs its own float64),
+    everything else float32; the system holds no per-episode state, so one instance serves
     any batch on any device. Control bounds may be asymmetric: the adversary works on their center and
     half-range per dimension.
     """

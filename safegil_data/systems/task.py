@@ -75,6 +75,10 @@ class TaskSystem(System):
     goal_is_a_point = True  # success is reaching goal_of(scene); False: crossing a line through it (any y counts)
     rays_rotate_with_body = True  # the range sensor turns with the heading (a LiDAR on the body)
     forward_speed_state: str | None = None  # the state feature that is the forward velocity (inspect's recoveries)
+    default_dynamics = "model"  # the entry of adversary_dynamics() that collection runs in and rolls out by default
+    reduced_order_dynamics = "model"  # the cheap model among them, that full-order checks compare against
+    has_model_view = False  # recording_extras gives a 3D robot (recordings then add a 3D view)
+    paper_adversary: MPPIConfig | None = None  # the paper's (N, H, K) where the preset's is a budget for this CPU
 
     def make_expert(self, config, device: torch.device | str = "cpu"):
         """The privileged expert for ``config``, from the registry keyed by its type (an ExpertConfig: sampling
@@ -88,12 +92,23 @@ class TaskSystem(System):
         this system's own model; a system with a full-order simulator adds it (a ``safegil_data.mppi.RolloutModel``)."""
         return {"model": lambda: self}
 
+    def worlds(self) -> dict[str, Callable[[], object]]:
+        """What the episodes can run in (``--dynamics``), by name: the entries of ``adversary_dynamics`` that can
+        step episodes (the system itself, or a world with ``lift``, ``step`` and ``project``)."""
+        return self.adversary_dynamics()
+
     def mujoco_plant(self, scene: Scene, batch: int, seed: int = 0):
         """What ``--dynamics mujoco`` evaluates: by default this model's dynamics inside a MuJoCo scene (MuJoCo's
         rangefinders and contacts replace the analytic rays and margin's sign)."""
         from safegil_data.mujoco_scene import MujocoScenePlant
 
         return MujocoScenePlant(self, scene)
+
+    def recording_extras(self, states: np.ndarray) -> dict:
+        """What recordings show beyond the path, rays and disturbance, from states (T, nx): ``outline`` (T, P, 2) the
+        body drawn in the plane, ``series`` {name: (T,)} more plots, ``model_view`` a 3D robot (see
+        ``safegil_data.quadruped.world.model_view``), ``contacts`` (T, feet) bool. None by default."""
+        return {}
 
     def outlines(self) -> list[np.ndarray]:
         """Closed polylines (P, 2) to draw with the scene (a race track's edges); none by default."""

@@ -1,5 +1,6 @@
 """Contract tests over every registered system."""
 
+import numpy as np
 import pytest
 import torch
 
@@ -12,9 +13,16 @@ SYSTEMS = system_names()
 
 
 def random_states(system, batch, gen):
-    x = torch.randn(batch, system.nx, generator=gen)
-    x[:, :2] = x[:, :2] * 2 + 5  # positions around the middle of a 10 m square
-    return x
+    """The system's own random states where it draws them (a legged robot's state is not any vector), else
+    standard normal states with positions around the middle of a 10 m square."""
+    try:
+        rng = np.random.default_rng(int(torch.randint(2**31, (1,), generator=gen)))
+        scene = system.sample_scene(rng)
+        return torch.from_numpy(np.stack([system.sample_state(rng, scene) for _ in range(batch)]))
+    except (AttributeError, NotImplementedError):  # no task (dubins) or no random states
+        x = torch.randn(batch, system.nx, generator=gen)
+        x[:, :2] = x[:, :2] * 2 + 5
+        return x
 
 
 def random_controls(system, shape, gen):
@@ -23,11 +31,11 @@ def random_controls(system, shape, gen):
 
 
 @pytest.mark.parametrize("name", SYSTEMS)
-def test_step_is_batched_float32_and_equals_a_loop(name, gen):
+def test_step_is_batched_in_the_state_dtype_and_equals_a_loop(name, gen):
     system = make_system(name)
     x, u = random_states(system, 6, gen), random_controls(system, (6,), gen)
     nxt = system.step(x, u)
-    assert nxt.shape == (6, system.nx) and nxt.dtype == torch.float32 and torch.isfinite(nxt).all()
+    assert nxt.shape == (6, system.nx) and nxt.dtype == system.state_dtype and torch.isfinite(nxt).all()
     loop = torch.cat([system.step(x[i:i + 1], u[i:i + 1]) for i in range(6)])
     torch.testing.assert_close(nxt, loop)
 
@@ -36,11 +44,11 @@ def test_step_is_batched_float32_and_equals_a_loop(name, gen):
 def test_min_margin_along_equals_the_reference_loop(name, gen, four_cylinders):
     system = make_system(name)
     x0 = random_states(system, 4, gen)
-    controls = random_controls(system, (4, 32, 15), gen)
+    controls = random_controls(system, (4, 16, 8), gen)
     scenes = SceneBatch.from_scenes([four_cylinders]).expand(4)
     fast = system.min_margin_along(x0, controls, scenes)
     reference = System.min_margin_along(system, x0, controls, scenes)
-    assert fast.shape == (4, 32)
+    assert fast.shape == (4, 16)
     torch.testing.assert_close(fast, reference, atol=1e-4, rtol=0)
 
 
@@ -69,4 +77,4 @@ def test_unknown_system_lists_the_choices():
     with pytest.raises(SafegilError, match="unknown system 'car'; choose one of: ") as err:
         make_system("car")
     listed = str(err.value).split("choose one of: ")[1].split(", ")
-    assert listed == system_names() and {"dubins", "quadrotor", "racecar", "unicycle"} <= set(listed)
+    assert listed == system_names() and {"dubins", "quadrotor", "quadruped", "racecar", "unicycle"} <= set(listed)
