@@ -86,7 +86,7 @@ def run(config: CollectConfig) -> Path:
                 from safegil_data.recording import CollectionRecorder
 
                 recorder = CollectionRecorder(root / SAFEGIL_DIR / RECORDING, recording_id(config, resolved),
-                                              system.control_names)
+                                              system.control_names, model_view=system.has_model_view)
 
             def on_episode(episode: Episode) -> None:
                 if journal is not None:
@@ -196,7 +196,7 @@ def _record(recorder, system: TaskSystem, episode: Episode) -> None:
     arrows = system.disturbance_vector(x, torch.from_numpy(episode.disturbance)).numpy()
     recorder.add_episode(episode.index, episode.scene, system.dt, episode.state, episode.safety_margin,
                          episode.disturbance, episode.action, rays, ranges, arrows, episode.termination,
-                         outlines=system.outlines())
+                         outlines=system.outlines(), extras=system.recording_extras(episode.state))
 
 
 @one_line_errors
@@ -233,12 +233,14 @@ def collect_command(
     batch_size: Annotated[int, typer.Option(help="Episodes simulated side by side.")] = 128,
     device: Annotated[str, typer.Option(help="auto, cpu or cuda (auto: cuda when torch sees a GPU).")] = "cpu",
     compile: Annotated[bool, typer.Option(help="torch.compile the adversary's rollout (~40 s once).")] = False,
-    adversary_dynamics: Annotated[str, typer.Option(
+    adversary_dynamics: Annotated[str | None, typer.Option(
         help="What the adversary's samples roll out: model (the system's own model) or a simulator the system "
-             "offers (quadrotor: mujoco, the 6-DoF MuJoCo quadrotor).")] = "model",
-    dynamics: Annotated[str, typer.Option(
+             "offers (quadrotor: mujoco, the 6-DoF MuJoCo quadrotor; quadruped: mujoco, the robot, by default, "
+             "or unicycle). Default: the system's own.", show_default=False)] = None,
+    dynamics: Annotated[str | None, typer.Option(
         help="What the episodes run in: model, or a simulator the system offers (the same names as "
-             "--adversary-dynamics); the expert keeps planning on the model.")] = "model",
+             "--adversary-dynamics); the expert keeps planning on its model. Default: the system's own.",
+        show_default=False)] = None,
     record: Annotated[bool, typer.Option(help="Write the Rerun recording (safegil/recording.rrd).")] = True,
     repo_id: Annotated[str | None, typer.Option(help="Dataset repo id; default local/<system>_<method>.")] = None,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing dataset directory.")] = False,

@@ -264,7 +264,8 @@ def recording_id(config: EvalConfig) -> str:
 def _record(path: Path, cases: list[EvalCase], results: list, recording: str) -> None:
     from safegil_data.recording import CollectionRecorder
 
-    recorder = CollectionRecorder(path, recording, cases[0].system.control_names)
+    recorder = CollectionRecorder(path, recording, cases[0].system.control_names,
+                                  model_view=cases[0].system.has_model_view)
     try:
         index = 0
         for case, result in zip(cases, results, strict=True):
@@ -277,7 +278,7 @@ def _record(path: Path, cases: list[EvalCase], results: list, recording: str) ->
                 margin = system.margin(x[None], SceneBatch.from_scenes([scene]))[0].numpy()
                 recorder.add_episode(index, scene, system.dt, states[:-1], margin, zeros, actions, rays,
                                      obs[:, : rays.shape[1]], np.zeros((len(actions), 2), np.float32), outcome,
-                                     outlines=system.outlines())
+                                     outlines=system.outlines(), extras=system.recording_extras(states[:-1]))
                 index += 1
     finally:
         recorder.close()

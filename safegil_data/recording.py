@@ -94,13 +94,15 @@ class CollectionRecorder:
     """Streams every episode of a collection to an .rrd file: scene, trajectory, rays, disturbance, margin."""
 
     def __init__(self, path: Path, recording_id: str, control_names: tuple[str, ...], first_episode: int = 0,
-                 compare_episodes: int = 4) -> None:
+                 compare_episodes: int = 4, model_view: bool = False) -> None:
+        """``model_view``: the episodes come with a 3D robot (``TaskSystem.recording_extras``), shown beside."""
         rr, rrb = _rerun()
         self._rr = rr
         self.control_names = control_names
         shown = [episode_path(first_episode + i) for i in range(compare_episodes)]
         views = [rrb.Vertical(
             rrb.Spatial2DView(name=f"{p.split('/')[-1]} world", origin=f"{p}/world"),
+            *([rrb.Spatial3DView(name=f"{p.split('/')[-1]} robot", origin=f"{p}/robot3d")] if model_view else []),
             rrb.TimeSeriesView(name="safety margin l(x) (m)", origin=f"{p}/plots/safety_margin"),
             rrb.TimeSeriesView(name="disturbance", origin=f"{p}/plots/disturbance"),
         ) for p in shown]
@@ -110,9 +112,11 @@ class CollectionRecorder:
 
     def add_episode(self, index: int, scene: Scene, dt: float, state: np.ndarray, safety_margin: np.ndarray,
                     disturbance: np.ndarray, action: np.ndarray, ray_angles: np.ndarray, ray_ranges: np.ndarray,
-                    disturbance_vectors: np.ndarray, termination: str, outlines: list[np.ndarray] = ()) -> None:
+                    disturbance_vectors: np.ndarray, termination: str, outlines: list[np.ndarray] = (),
+                    extras: dict | None = None) -> None:
         """state (T, nx) with positions first; ray_angles, ray_ranges (T, R); disturbance_vectors (T, 2);
-        outlines: closed polylines drawn with the scene (a track's edges)."""
+        outlines: closed polylines drawn with the scene (a track's edges); extras: the system's
+        ``recording_extras`` of ``state`` (body outline, more plots, a 3D robot)."""
         rr, rec = self._rr, self.rec
         root = episode_path(index)
         # Fast systems (the racecar, 100 Hz, 108 beams) are kept at 10 Hz with at most ~32 beams drawn, so a
@@ -126,6 +130,8 @@ class CollectionRecorder:
         ray_angles, ray_ranges = ray_angles[frames][:, beams], ray_ranges[frames][:, beams]
         disturbance_vectors = disturbance_vectors[frames]
         length = len(frames)
+        if extras:
+            self._log_extras(root, scene, extras, frames, dt)
         times = [rr.TimeColumn(FRAME_TIMELINE, sequence=frames), rr.TimeColumn(TIME_TIMELINE, duration=frames * dt)]
         positions = state[:, :2]
         _log_obstacles(rec, rr, f"{root}/world/obstacles", scene)
@@ -153,6 +159,41 @@ class CollectionRecorder:
                              columns=rr.Scalars.columns(scalars=disturbance[:, i].astype(np.float64)))
             rec.send_columns(f"{root}/plots/action/{name}", indexes=times,
                              columns=rr.Scalars.columns(scalars=action[:, i].astype(np.float64)))
+
+    def _log_extras(self, root: str, scene: Scene, extras: dict, frames: np.ndarray, dt: float) -> None:
+        rr, rec = self._rr, self.rec
+        times = [rr.TimeColumn(FRAME_TIMELINE, sequence=frames), rr.TimeColumn(TIME_TIMELINE, duration=frames * dt)]
+        length = len(frames)
+        if "outline" in extras:
+            outline = extras["outline"][frames]  # (T, P, 2)
+            rec.send_columns(f"{root}/world/body", indexes=times,
+                             columns=rr.LineStrips2D.columns(strips=outline, colors=[ROBOT_RGB] * length,
+                                                             radii=[0.015] * length))
+        for name, values in extras.get("series", {}).items():
+            rec.send_columns(f"{root}/plots/{name}", indexes=times,
+                             columns=rr.Scalars.columns(scalars=np.asarray(values, np.float64)[frames]))
+        view = extras.get("model_view")
+        if view is None:
+            return
+        obstacles = scene.obstacle_array().numpy()
+        if len(obstacles):
+            rec.log(f"{root}/robot3d/obstacles", rr.Cylinders3D(
+                lengths=[1.0] * len(obstacles), radii=obstacles[:, 2],
+                centers=np.concatenate((obstacles[:, :2], np.full((len(obstacles), 1), 0.5)), axis=1),
+                colors=[OBSTACLE_RGB]), static=True)
+        rec.send_columns(f"{root}/robot3d/trunk", indexes=times, columns=rr.Boxes3D.columns(
+            centers=view["trunk_center"][frames], quaternions=view["trunk_quat_xyzw"][frames],
+            half_sizes=np.repeat(view["trunk_half_size"][None], length, axis=0), colors=[ROBOT_RGB] * length))
+        legs = view["legs"][frames]  # (T, C, 2, 3)
+        rec.send_columns(f"{root}/robot3d/legs", indexes=times, columns=rr.LineStrips3D.columns(
+            strips=legs.reshape(-1, 2, 3), radii=[0.012] * legs.shape[0] * legs.shape[1]).partition(
+            [legs.shape[1]] * length))
+        feet = view["feet"][frames]  # (T, F, 3)
+        touching = extras.get("contacts", np.zeros(feet.shape[:2], bool))[frames]  # (T, F)
+        colors = np.where(touching[..., None], np.array(POSITIVE_RGB, np.uint8), np.array(ZERO_RGB, np.uint8))
+        rec.send_columns(f"{root}/robot3d/feet", indexes=times, columns=rr.Points3D.columns(
+            positions=feet.reshape(-1, 3), colors=colors.reshape(-1, 3), radii=[0.025] * (feet.size // 3)).partition(
+            [feet.shape[1]] * length))
 
     def close(self) -> None:
         self.rec.flush()

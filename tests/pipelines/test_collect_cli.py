@@ -144,3 +144,28 @@ def test_episodes_can_run_in_the_mujoco_world_with_the_adversary_on_its_own_stat
     assert list(world[0]) == list(model[0])  # the same start
     steps = zip(world[1:5], model[1:5], strict=True)
     assert any(abs(a - b) > 1e-3 for s, m in steps for a, b in zip(s, m, strict=True))  # the attitude loop's lag
+
+
+def test_quadruped_collection_runs_the_robot_and_its_adversary_through_mujoco(tmp_path):
+    """The quadruped's episodes and the adversary's samples are the MuJoCo robot; same seed, same frames; the
+    dataset holds the 92-D observation and the recording the robot's 3D view."""
+    pytest.importorskip("mujoco")
+    base = ["collect", "--system", "quadruped", "--method", "mpc-safegil", "--episodes", "1", "--max-steps", "12",
+            "--samples", "4", "--horizon", "3", "--top-k", "2"]
+    for name in ("a", "b"):
+        result = invoke(*base, "--out", tmp_path / name, *(["--no-record"] if name == "b" else []))
+        assert result.exit_code == 0, result.output
+    config = json.loads((tmp_path / "a" / "safegil" / "config.json").read_text())
+    assert config["config"]["adversary_dynamics"] == config["config"]["dynamics"] == "mujoco"  # the system's default
+    info = json.loads((tmp_path / "a" / "meta" / "info.json").read_text())
+    assert info["features"]["observation.state"]["shape"] == [92]
+    assert info["features"]["observation.environment_state"]["shape"] == [44]
+
+    def frames(name):
+        return pd.concat(pd.read_parquet(p) for p in sorted((tmp_path / name / "data").rglob("*.parquet")))
+
+    a, b = frames("a"), frames("b")
+    assert a.equals(b) and len(a) == 12
+    assert any(abs(d).max() > 0 for d in a["disturbance"])  # the adversary pushed
+    recording = (tmp_path / "a" / "safegil" / "recording.rrd").read_bytes()
+    assert b"robot3d/trunk" in recording and b"feet/FR_contact" in recording
