@@ -62,6 +62,7 @@ def collect_rows(runs: Path) -> list[dict]:
                              "dynamics": config.get("dynamics", "model"),
                              "safety_filter": bool(config.get("safety_filter", False)),
                              "method": ckpt.get("method") or "?", "demonstrations": ckpt.get("demonstrations"),
+                             "d_bar_max_fraction": ckpt.get("d_bar_max_fraction"),
                              "seed": ckpt.get("train_seed"), "source": str(path.parent),
                              **{k: float(ckpt[k]) for k in METRICS}})
         except (ValueError, KeyError, TypeError, AttributeError) as err:
@@ -101,23 +102,29 @@ def aggregate(rows: list[dict]) -> list[dict]:
     groups: dict[tuple, list[dict]] = defaultdict(list)
     for r in rows:
         groups[(r["system"], r["evaluation"], r["protocol"], r["dynamics"], r["safety_filter"], r["method"],
-                r["demonstrations"])].append(r)
+                r["demonstrations"], r.get("d_bar_max_fraction"))].append(r)
     protocols: dict[tuple, set] = defaultdict(set)
+    d_bars: dict[tuple, set] = defaultdict(set)
     for r in rows:
         protocols[(r["system"], r["evaluation"])].add(r["protocol"])
+        d_bars[(r["system"], r["evaluation"], r["method"])].add(r.get("d_bar_max_fraction"))
     out = []
-    for (system, evaluation, protocol, dynamics, safety_filter, method, demos), members in groups.items():
+    for (system, evaluation, protocol, dynamics, safety_filter, method, demos, d_bar), members in groups.items():
+        label = _label(method)
+        if len(d_bars[(system, evaluation, method)]) > 1:  # one method at several bounds (Table I): say which
+            label += f" (d̄ = {d_bar:g} ū)" if d_bar is not None else " (d̄ ?)"
         if len(protocols[(system, evaluation)]) > 1:  # the same scenes under different settings: say which
             evaluation = f"{evaluation} ({protocol})"
         row = {"system": system, "evaluation": evaluation, "dynamics": dynamics, "safety_filter": safety_filter,
-               "method": method, "demonstrations": demos, "n_seeds": len(members),
+               "method": method, "label": label, "d_bar_max_fraction": d_bar, "demonstrations": demos,
+               "n_seeds": len(members),
                "primary_metric": members[0]["primary_metric"], "best": _best(members)}
         for k in METRICS:
             values = np.array([m[k] for m in members], float)
             row[k] = {"mean": float(values.mean()), "std": float(values.std(ddof=0))}
         out.append(row)
     return sorted(out, key=lambda r: (r["system"], r["evaluation"], r["dynamics"], r["safety_filter"],
-                                      r["demonstrations"] or 0, _order(r["method"])))
+                                      r["demonstrations"] or 0, _order(r["method"]), r["d_bar_max_fraction"] or 0))
 
 
 def markdown(table: list[dict]) -> str:
@@ -140,7 +147,7 @@ def markdown(table: list[dict]) -> str:
     for r in table:
         flt = "yes" if r["safety_filter"] else "no"
         lines.append(f"| {r['system']} | {r['evaluation']} | {r['dynamics']} | {flt} | "
-                     f"{_label(r['method'])} | {r['demonstrations'] or '-'} | {r['n_seeds']} | "
+                     f"{r['label']} | {r['demonstrations'] or '-'} | {r['n_seeds']} | "
                      f"{pm(r, 'success_rate')} | {pm(r, 'collision_rate')} | {pm(r, 'timeout_rate')} | "
                      f"{pm(r, 'mean_min_margin_m', pct=False)} | {r['mean_distance_m']['mean']:.1f} ± "
                      f"{r['mean_distance_m']['std']:.1f} | {best(r)} |")
@@ -158,26 +165,27 @@ def plot(path: Path, table: list[dict]) -> None:
         rows = [r for r in table if (r["system"], r["evaluation"], r["dynamics"], r["safety_filter"])
                 == (system, evaluation, dynamics, flt)]
         counts = sorted({r["demonstrations"] for r in rows if r["demonstrations"] is not None})
-        methods = sorted({r["method"] for r in rows if r["demonstrations"] is not None}, key=_order)
+        methods = sorted({(_order(r["method"]), r["label"]) for r in rows if r["demonstrations"] is not None})
+        methods = [label for _, label in methods]
         keys = ("collision_rate", rows[0]["primary_metric"])  # racing: distance (Fig. 6-7); others: success
         for ax, key in zip(ax_row, keys, strict=True):
             title = {"collision_rate": "collision rate", "success_rate": "success rate",
                      "mean_distance_m": "distance travelled (m)"}[key]
             if len(counts) == 1:  # one data size: bars per method
-                bars = [next(r for r in rows if r["method"] == m and r["demonstrations"] is not None) for m in methods]
-                ax.bar([_label(m) for m in methods], [b[key]["mean"] for b in bars],
+                bars = [next(r for r in rows if r["label"] == m and r["demonstrations"] is not None) for m in methods]
+                ax.bar(methods, [b[key]["mean"] for b in bars],
                        yerr=[b[key]["std"] for b in bars], capsize=4, color="tab:gray")
                 ax.set_xlabel(f"method ({counts[0]} demonstrations, mean ± std over seeds)")
             else:
-                for method in methods:
+                for label in methods:
                     pts = sorted((r["demonstrations"], r[key]["mean"], r[key]["std"]) for r in rows
-                                 if r["method"] == method and r["demonstrations"] is not None)
+                                 if r["label"] == label and r["demonstrations"] is not None)
                     d, m, sd = map(np.array, zip(*pts, strict=True))
-                    ax.errorbar(d, m, yerr=sd, marker="o", capsize=3, label=_label(method))
+                    ax.errorbar(d, m, yerr=sd, marker="o", capsize=3, label=label)
                 ax.set_xlabel("demonstrations")
             for r in rows:
                 if r["demonstrations"] is None:
-                    ax.axhline(r[key]["mean"], color="r", ls="--", lw=1, label=_label(r["method"]))
+                    ax.axhline(r[key]["mean"], color="r", ls="--", lw=1, label=r["label"])
             ax.set(title=f"{system}, {evaluation} ({dynamics}{', filter' if flt else ''}): {title}", ylabel=title)
             if key != "mean_distance_m":
                 ax.set_ylim(-0.05, 1.05)

@@ -34,6 +34,7 @@ class TrainConfig:
     log_freq: int = 500
     num_workers: int = 0  # lerobot data-loader workers (default path only); each costs seconds to start
     fast_data: bool = True  # state-only datasets: frames in memory, a batch is one indexing operation
+    episodes: int | None = None  # train on the dataset's first N demonstrations; None = all of them
     overwrite: bool = False
     extra: dict = field(default_factory=dict)  # more SafegilMLPConfig fields
 
@@ -42,8 +43,11 @@ class TrainConfig:
         object.__setattr__(self, "dataset", Path(self.dataset).resolve())
         object.__setattr__(self, "out_dir", Path(self.out_dir))
         check_not_overlapping(self.out_dir, [self.dataset])
-        check_dataset(self.dataset)
+        info = check_dataset(self.dataset)
         safegil_config(self.dataset)  # valid JSON where present
+        total = info.get("total_episodes")
+        if self.episodes is not None and not 1 <= self.episodes <= (total or self.episodes):
+            raise SafegilError(f"episodes={self.episodes} must be in [1, {total}] (the dataset's demonstrations)")
         if not self.seeds:
             raise SafegilError("give at least one seed")
         if self.steps < 1 or self.batch_size < 1:
@@ -85,10 +89,15 @@ def train_one(config: TrainConfig, seed: int, output_dir: Path) -> Path:
                               activation=config.activation, optimizer_lr=config.lr, system=system, **config.extra)
     with lerobot_training_data(fast=config.fast_data):
         train(TrainPipelineConfig(
-            dataset=DatasetConfig(repo_id=repo_id, root=str(config.dataset)), policy=policy,
+            dataset=DatasetConfig(repo_id=repo_id, root=str(config.dataset),
+                                  episodes=None if config.episodes is None else list(range(config.episodes))),
+            policy=policy,
             output_dir=output_dir, steps=config.steps, batch_size=config.batch_size, num_workers=config.num_workers,
             log_freq=config.log_freq, save_freq=config.steps, seed=seed))
-    write_json(output_dir / CHECKPOINT / PROVENANCE, {**data_provenance(config.dataset), "train_seed": seed})
+    provenance = data_provenance(config.dataset)
+    if config.episodes is not None:  # the first N of the dataset's demonstrations
+        provenance["demonstrations"] = config.episodes
+    write_json(output_dir / CHECKPOINT / PROVENANCE, {**provenance, "train_seed": seed})
     return output_dir / CHECKPOINT
 
 
@@ -134,6 +143,8 @@ def train_command(
     fast_data: Annotated[bool, typer.Option(help="State-only datasets: batches from frames in memory (the same "
                                                  "batches as lerobot's per-item loading, much faster).")] = True,
     num_workers: Annotated[int, typer.Option(help="Data-loader worker processes (0 = in the main process).")] = 0,
+    episodes: Annotated[int | None, typer.Option(help="Train on the dataset's first N demonstrations (default: "
+                                                      "all).", show_default=False)] = None,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
 ) -> None:
     """Behavior cloning of the expert's labels with lerobot's training loop (the safegil_mlp plugin)."""
@@ -141,6 +152,6 @@ def train_command(
     dims = int_list("--hidden", hidden)
     path = run(TrainConfig(dataset=dataset, out_dir=out, seeds=seed_list, steps=steps, batch_size=batch_size,
                            lr=lr, hidden_dims=dims, activation=activation, device=device, num_workers=num_workers,
-                           fast_data=fast_data, overwrite=overwrite))
+                           fast_data=fast_data, episodes=episodes, overwrite=overwrite))
     for ckpt in checkpoints(path):
         typer.echo(f"checkpoint: {ckpt}")

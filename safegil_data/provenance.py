@@ -11,9 +11,10 @@ PROVENANCE = "safegil_provenance.json"  # beside model.safetensors in every chec
 
 
 def data_provenance(dataset: Path) -> dict:
-    """method, demonstrations (all rounds of an on-policy method) and system of a dataset; None where unknown."""
+    """method, demonstrations (all rounds of an on-policy method), system and d_bar_max / u_bar of a dataset; None
+    where unknown."""
     dataset = Path(dataset).resolve()
-    out = {"dataset": str(dataset), "method": None, "demonstrations": None, "system": None}
+    out = {"dataset": str(dataset), "method": None, "demonstrations": None, "system": None, "d_bar_max_fraction": None}
     saved = safegil_config(dataset)
     if saved:
         collection = saved.get("config", {})
@@ -23,7 +24,8 @@ def data_provenance(dataset: Path) -> dict:
         rounds = saved.get(settings, {}).get("rounds", 1) if settings else 1
         episodes = collection.get("episodes")
         out.update(method=collection.get("method"), system=collection.get("system"),
-                   demonstrations=None if episodes is None else episodes * rounds)
+                   demonstrations=None if episodes is None else episodes * rounds,
+                   d_bar_max_fraction=saved.get("d_bar_max_fraction"))
     return out
 
 
