@@ -16,12 +16,13 @@ EPISODES ?= 40
 SEED ?= 0
 
 
-.PHONY: help setup test demo reproduce-quadrotor reproduce-racing race-filter lint verify bench bench-collect bench-write bench-train collect inspect clean
+.PHONY: help setup test demo reproduce-quadrotor reproduce-quadruped qp-data qp-study qp-verify reproduce-racing race-filter lint verify bench bench-collect bench-write bench-train collect inspect clean
 
 help:
 	@echo "make demo          the whole pipeline on the embedded default, small and fast (installs first)"
 	@echo "make reproduce-quadrotor  the paper-scale quadrotor study with its report"
 	@echo "make reproduce-racing     the F1TENTH racing study (Sec. IV-C) with its report"
+	@echo "make reproduce-quadruped  the quadruped case study (Sec. IV-B: Fig. 3c, Table I) with its report"
 	@echo "make test          the test suite (installs first)"
 	@echo "make setup         create $(VENV) with uv from uv.lock"
 	@echo "make verify        MPPI vs HJ on the Dubins car at the paper's settings -> $(OUT)/verify"
@@ -154,6 +155,59 @@ race-%: setup
 	if [ -n "$(RACE_REAL_TRACK)" ]; then \
 	  $(BIN)/safegil eval --policy $$p --system racecar --track $(RACE_REAL_TRACK) --laps 1 \
 	    --starts 50 --out $(RACE)/runs/real_track/$* --overwrite --no-record; fi
+
+# The quadruped case study (Sec. IV-B, Fig. 3c and Table I): the Go1-class robot in MuJoCo, the adversary rolling
+# out the robot itself. Collections use both cores (the MuJoCo pool) and run one at a time; BC and MPC-SafeGIL at
+# d_bar_max = 0.7 u_bar give Fig. 3c from their first 20, 40, 60 and 80 demonstrations, 0.3 and 0.5 add Table I.
+# Every policy is evaluated on the shipped test scene (QP_STARTS equally spaced starts) and on a suite of unseen
+# scenes from the training distribution (QP_SUITE_SCENES x QP_SUITE_STARTS); the report reads all of them.
+QP := $(OUT)/reproduce_quadruped
+QP_SEEDS ?= 0,1,2,3,4
+QP_STEPS ?= 2000
+QP_DEMOS ?= 20 40 60 80
+QP_STARTS ?= 20
+QP_SUITE_SCENES ?= 10
+QP_SUITE_STARTS ?= 10
+QP_DBARS ?= 0.3 0.5
+QP_DBAR_EPISODES ?= 80
+
+# One target per policy (qp-run-none-20, ..., qp-run-mpc-safegil-d0.3-80, qp-run-expert): `make -j2 qp-study`
+# trains and evaluates two at a time (one torch thread each); the data are made first, one collection at a time.
+QP_RUNS := $(foreach m,none mpc-safegil,$(foreach n,$(QP_DEMOS),qp-run-$(m)-$(n))) \
+  $(foreach d,$(QP_DBARS),qp-run-mpc-safegil-d$(d)-$(QP_DBAR_EPISODES)) qp-run-expert
+
+reproduce-quadruped: qp-data
+	$(MAKE) --no-print-directory -j2 qp-study
+
+qp-study: $(QP_RUNS)
+	$(BIN)/safegil report --runs $(QP)/runs --out $(QP)/report --overwrite
+
+# qp-run-<dataset>-<N>: the first N demonstrations of data/<dataset>, QP_SEEDS training seeds, both evaluations.
+qp-run-%: export OMP_NUM_THREADS := 1
+qp-run-%: setup
+	@name=$*; if [ $$name = expert ]; then p=expert; else \
+	  $(BIN)/safegil train --dataset $(QP)/data/$${name%-*} --episodes $${name##*-} --out $(QP)/train/$$name \
+	    --seeds $(QP_SEEDS) --steps $(QP_STEPS) --overwrite || exit 1; p=$(QP)/train/$$name; fi; \
+	$(BIN)/safegil eval --policy $$p --system quadruped --starts $(QP_STARTS) --out $(QP)/runs/test_scene/$$name \
+	  --overwrite --no-record && \
+	$(BIN)/safegil eval --policy $$p --system quadruped --scenes $(QP_SUITE_SCENES) --scene-seed 0 \
+	  --starts $(QP_SUITE_STARTS) --out $(QP)/runs/suite/$$name --overwrite --no-record
+
+# The budget adversary against the paper's setting, both through the robot (200 states; about 50 min here).
+qp-verify: setup
+	$(BIN)/safegil verify full-order --system quadruped --n-states 200 --budget-samples 32 --budget-horizon 10 \
+	  --budget-top-k 5 --out $(QP)/verify --overwrite
+
+qp-data: setup
+	$(BIN)/safegil bench quadruped --out $(QP)/bench --overwrite
+	$(BIN)/safegil collect --system quadruped --method none --episodes 80 --seed $(SEED) --out $(QP)/data/none --overwrite
+	$(BIN)/safegil collect --system quadruped --method mpc-safegil --episodes 80 --seed $(SEED) \
+	  --out $(QP)/data/mpc-safegil --overwrite
+	@set -e; for d in $(QP_DBARS); do \
+	  $(BIN)/safegil collect --system quadruped --method mpc-safegil --d-bar-max $$d --episodes $(QP_DBAR_EPISODES) \
+	    --seed $(SEED) \
+	    --out $(QP)/data/mpc-safegil-d$$d --overwrite --no-record; done
+	$(BIN)/safegil inspect $(QP)/data/mpc-safegil --against $(QP)/data/none --out $(QP)/inspect --overwrite
 
 verify: setup
 	$(BIN)/safegil verify dubins --out $(OUT)/verify --device $(DEVICE) --overwrite
