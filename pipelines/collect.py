@@ -201,10 +201,17 @@ def _record(recorder, system: TaskSystem, episode: Episode) -> None:
 
 @one_line_errors
 def collect_command(
-    system: Annotated[str, typer.Option(help=f"System: {', '.join(system_names(tasks_only=True))}.")],
-    method: Annotated[str, typer.Option(help=f"Method: {', '.join(method_names())}.")],
-    episodes: Annotated[int, typer.Option(help="Number of demonstrations (DAgger: per round).")],
     out: Annotated[Path, typer.Option("--out", help="Dataset root to create (LeRobot v3.0).")],
+    system: Annotated[str | None, typer.Option(help=f"System: {', '.join(system_names(tasks_only=True))}.",
+                                               show_default=False)] = None,
+    method: Annotated[str | None, typer.Option(help=f"Method: {', '.join(method_names())}.", show_default=False)
+                      ] = None,
+    episodes: Annotated[int | None, typer.Option(help="Number of demonstrations (DAgger: per round).",
+                                                 show_default=False)] = None,
+    config: Annotated[Path | None, typer.Option("--config", help="Run again the collection a dataset's "
+                                                "safegil/config.json records (instead of --system, --method, "
+                                                "--episodes and the settings): the same files.",
+                                                show_default=False)] = None,
     seed: Annotated[int, typer.Option(help="Collection seed; each episode gets its own spawned seed.")] = 0,
     scene: Annotated[Path | None, typer.Option(help="Scene JSON fixing every episode's scene; default: sampled.")
                      ] = None,
@@ -254,6 +261,27 @@ def collect_command(
                            ] = None,
 ) -> None:
     """Collect demonstrations (paper Algorithm 1) into a LeRobot dataset: the expert's label is `action`."""
+    if config is not None:
+        given = {name: value for name, value, default in (
+            ("--system", system, None), ("--method", method, None), ("--episodes", episodes, None),
+            ("--seed", seed, 0), ("--scene", scene, None), ("--track", track, None), ("--rounds", rounds, 4),
+            ("--beta", beta, 0.5), ("--alpha", alpha, None), ("--dagger-steps", dagger_steps, 1000),
+            ("--dagger-hidden", dagger_hidden, "64,64,64"), ("--d-bar-max", d_bar_max, None),
+            ("--samples", samples, None), ("--horizon", horizon, None), ("--top-k", top_k, None),
+            ("--temperature", temperature, None), ("--max-steps", max_steps, None), ("--batch-size", batch_size, 128),
+            ("--device", device, "cpu"), ("--compile", compile, False), ("--adversary-dynamics", adversary_dynamics,
+                                                                          None),
+            ("--dynamics", dynamics, None), ("--repo-id", repo_id, None)) if value != default}
+        if given:
+            raise SafegilError(f"--config replays every setting; drop {', '.join(given)}")
+        path = run(replayed(config, out, record=record, overwrite=overwrite, resume=resume,
+                            cluster=ClusterConfig(workers=workers, address=ray_address)))
+        _echo_summary(path)
+        return
+    missing = [flag for flag, value in (("--system", system), ("--method", method), ("--episodes", episodes))
+               if value is None]
+    if missing:
+        raise SafegilError(f"give {', '.join(missing)} (or --config FILE to run a recorded collection again)")
     collection = CollectionConfig(system=system, method=method, episodes=episodes, seed=seed, scene=scene,
                                   track=track, d_bar_max_fraction=d_bar_max, max_steps=max_steps,
                                   batch_size=batch_size, device=device, compile=compile,
@@ -269,6 +297,31 @@ def collect_command(
     path = run(CollectConfig(out_dir=out, collection=collection, repo_id=repo_id, record=record,
                              overwrite=overwrite, dagger=dagger, dart=dart, resume=resume,
                              cluster=ClusterConfig(workers=workers, address=ray_address)))
+    _echo_summary(path)
+
+
+def replayed(path: Path, out: Path, **options) -> CollectConfig:
+    """The CollectConfig a dataset's ``safegil/config.json`` (or the dataset root holding it) records, writing to
+    ``out``; ``options``: record, overwrite, resume, cluster (they shape no file but the recording)."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / SAFEGIL_DIR / "config.json"
+    try:
+        recorded = json.loads(path.read_text())
+        collection = CollectionConfig.from_recorded(recorded["config"])
+        settings = {}
+        for key, cls in (("dagger", DaggerConfig), ("dart", DartConfig)):
+            if key in recorded:
+                settings[key] = cls(**{**recorded[key], "hidden_dims": tuple(recorded[key]["hidden_dims"])})
+    except FileNotFoundError:
+        raise SafegilError(f"--config {str(path)!r} does not exist") from None
+    except (ValueError, KeyError, TypeError, AttributeError) as err:
+        raise SafegilError(f"--config {str(path)!r} is not a config.json written by `safegil collect` "
+                           f"({err!r})") from None
+    return CollectConfig(out_dir=out, collection=collection, repo_id=recorded.get("repo_id"), **settings, **options)
+
+
+def _echo_summary(path: Path) -> None:
     summary = json.loads((path / SAFEGIL_DIR / "summary.json").read_text())
     t = summary["terminations"]
     typer.echo(f"{summary['episodes']} episodes, {summary['frames']:,} frames in {summary['seconds']:.1f} s "

@@ -91,6 +91,23 @@ class CollectionConfig:
                 raise SafegilError(f"system {self.system!r} drives on a track: pass --track FILE, not --scene")
             validate_task_scene(system, load_scene(self.scene))  # a malformed file fails here, before any work
 
+    @classmethod
+    def from_recorded(cls, recorded: dict) -> CollectionConfig:
+        """The collection a dataset's ``safegil/config.json`` records (its ``config`` section), to run it again:
+        the same fields, so the same files. Settings left to the preset stay so; explicit ones are rebuilt."""
+        fields = dict(recorded)
+        for key in ("scene", "track"):
+            fields[key] = None if fields.get(key) is None else Path(fields[key])
+        try:
+            if isinstance(fields.get("adversary"), dict):
+                fields["adversary"] = MPPIConfig(**fields["adversary"])
+            if isinstance(fields.get("expert"), dict):
+                preset = make_track_aware_system(fields["system"], track=fields["track"]).preset.expert
+                fields["expert"] = type(preset)(**fields["expert"])
+            return cls(**fields)
+        except TypeError as err:
+            raise SafegilError(f"the recorded collection does not match this version's settings ({err})") from None
+
     def make_system(self) -> TaskSystem:
         """The system, bound to ``track`` when one is given (only track-bound systems accept one)."""
         return make_track_aware_system(self.system, track=self.track)

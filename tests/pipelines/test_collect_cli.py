@@ -169,3 +169,21 @@ def test_quadruped_collection_runs_the_robot_and_its_adversary_through_mujoco(tm
     assert any(abs(d).max() > 0 for d in a["disturbance"])  # the adversary pushed
     recording = (tmp_path / "a" / "safegil" / "recording.rrd").read_bytes()
     assert b"robot3d/trunk" in recording and b"feet/FR_contact" in recording
+
+
+def test_config_replays_a_recorded_collection_file_for_file(tmp_path):
+    """`collect --config DIR/safegil/config.json` runs the recorded collection again: every file identical but the
+    wall time in summary.json, whichever settings were explicit (the adversary's) or left to the preset."""
+    result = invoke("collect", "--system", "unicycle", "--method", "mpc-safegil", "--episodes", "2", "--seed", "3",
+                    "--samples", "16", "--horizon", "5", "--d-bar-max", "0.5", "--max-steps", "30", "--no-record",
+                    "--out", tmp_path / "first")
+    assert result.exit_code == 0, result.output
+    result = invoke("collect", "--config", tmp_path / "first" / "safegil" / "config.json", "--no-record",
+                    "--out", tmp_path / "again")
+    assert result.exit_code == 0, result.output
+    files = sorted(str(p.relative_to(tmp_path / "first")) for p in (tmp_path / "first").rglob("*") if p.is_file())
+    differ = [f for f in files if (tmp_path / "first" / f).read_bytes() != (tmp_path / "again" / f).read_bytes()]
+    assert "safegil/config.json" in files and differ == ["safegil/summary.json"]
+    result = invoke("collect", "--config", tmp_path / "first", "--seed", "4", "--out", tmp_path / "other")
+    assert result.exit_code == 2 and "--config replays every setting; drop --seed" in result.output
+    assert not (tmp_path / "other").exists()
