@@ -102,6 +102,18 @@ def claim_staging_areas(out_dir: Path, *, keep_journals: bool = False) -> list[P
     return journaled
 
 
+def _check_alone(out_dir: Path, own: Path) -> None:
+    """After locking ``own``: fail if another process's live area for ``out_dir`` exists too. Two runs that passed
+    the start check in the same instant both see each other here and both stop, neither having written anything;
+    areas of this process (a collection's scratch beside its own output) are not another run."""
+    prefixes = tuple(f".{out_dir.name}.{kind}-" for kind in STAGING_KINDS)
+    for area in sorted(p for p in out_dir.parent.iterdir() if p.name.startswith(prefixes) and p != own):
+        live, pid = _area_is_live(area)
+        if live and pid != str(os.getpid()):
+            raise SafegilError(f"another run (pid {pid}) started writing {str(out_dir)!r} at the same time (staging "
+                               f"area {area.name}); wait for it to finish or choose another --out")
+
+
 def _restore_replaced(area: Path, out_dir: Path) -> None:
     """A run killed between moving the old output aside and moving its own in leaves the old one in its area:
     put it back rather than delete the only copy."""
@@ -132,6 +144,7 @@ def locked_area(out_dir: Path, kind: str, *, take_over: Path | None = None,
         fcntl.flock(fd, fcntl.LOCK_EX)  # blocking: a probing run holds it for microseconds at most
         os.ftruncate(fd, 0)
         os.pwrite(fd, str(os.getpid()).encode(), 0)
+        _check_alone(out_dir, area)
         yield area
     except BaseException:
         if keep_journal and journal_pieces(area):

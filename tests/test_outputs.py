@@ -121,6 +121,23 @@ def test_a_killed_runs_staging_area_is_reported_and_removed_by_the_next_run(tmp_
     assert (out / "done.txt").is_file() and _hidden(tmp_path) == []
 
 
+def test_two_runs_that_passed_the_start_check_at_once_do_not_both_proceed(tmp_path, monkeypatch):
+    import safegil_data.outputs as outputs
+
+    out = tmp_path / "out"
+    child = _start_child(out)  # the other run: its area made and locked after our start check saw nothing
+    try:
+        monkeypatch.setattr(outputs, "claim_staging_areas", lambda *a, **k: [])  # our check ran first
+        with pytest.raises(SafegilError, match=rf"another run \(pid {child.pid}\) started writing"), \
+                staged_output(out) as stage:
+            (stage / "mine.txt").write_text("never")
+        (theirs,) = _hidden(tmp_path)  # ours is gone, theirs untouched
+        assert (tmp_path / theirs / "out" / "half.txt").read_text() == "half"
+    finally:
+        child.kill()
+        child.wait(timeout=30)
+
+
 def test_report_reads_only_finished_runs(tmp_path):
     metrics = {"system": "unicycle", "config": {}, "checkpoints": [
         {"method": "none", "demonstrations": 4, "train_seed": 0, "success_rate": 1.0, "collision_rate": 0.0,

@@ -32,7 +32,8 @@ def test_observation_is_the_papers_92_values_with_names(quadruped):
     groups = {"lidar_": 54, "goal_": 2, "_foot_contact": 4, "gravity_": 3, "tracked_command_": 2}
     for key, count in groups.items():
         assert sum(key in n for n in names) == count, key
-    assert sum(n.endswith("_rad") for n in names) == 12 and sum(n.endswith("_rad_s") for n in names) == 14  # + yaw rate, command
+    assert sum(n.endswith("_rad") for n in names) == 12
+    assert sum(n.endswith("_rad_s") for n in names) == 12 + 2  # joints, yaw rate, tracked command
     scene = load_scene(default_test_scene("quadruped"))
     start = torch.from_numpy(quadruped.evaluation_starts(scene, 3))  # (3, 44) standing robots
     obs = quadruped.observe(start, SceneBatch.from_scenes([scene] * 3), torch.tensor([[10.0, 0.0]] * 3))
