@@ -586,7 +586,7 @@ def run_quadruped(config: QuadrupedBenchConfig) -> Path:
     """The Go1-class trot: commanded vs achieved (v, omega) over a grid of the command box (steady part), and the
     fall rate under random command switching every U(0.2, 1) s."""
     from safegil_data.quadruped import model as quadruped
-    from safegil_data.quadruped.trot import COMMAND_BOX, COMMAND_RATE_HZ, simulate
+    from safegil_data.quadruped.trot import COMMAND_RATE_HZ, random_switching, simulate
 
     grid = np.array([(v, w) for v in (-0.5, 0.0, 0.5, 1.0, 1.5) for w in (-1.0, 0.0, 1.0)])  # (15, 2)
     with staged_output(config.out_dir, overwrite=config.overwrite) as stage:
@@ -594,18 +594,8 @@ def run_quadruped(config: QuadrupedBenchConfig) -> Path:
             start = time.perf_counter()
             tracked = simulate(lambda t, prev: grid * (t >= 0.5), robots=len(grid), seconds=6.0)
             steady = tracked["velocity"][tracked["t"] > 3.0].mean(axis=0)  # (15, 2) after ramp and settling
-            rng = np.random.default_rng(config.seed)
-            switch = rng.uniform(0.2, 1.0, config.robots)
-            (v0, v1), (w0, w1) = COMMAND_BOX
-
-            def random_targets(t, previous):
-                due = t >= switch
-                out = previous.copy()
-                out[due] = np.stack((rng.uniform(v0, v1, due.sum()), rng.uniform(w0, w1, due.sum())), axis=1)
-                switch[due] = t + rng.uniform(0.2, 1.0, due.sum())
-                return out
-
-            switching = simulate(random_targets, robots=config.robots, seconds=config.seconds)
+            switching = simulate(random_switching(np.random.default_rng(config.seed), config.robots),
+                                 robots=config.robots, seconds=config.seconds)
             seconds = time.perf_counter() - start
         rows = [{"command": [float(a), float(b)], "achieved": [float(c), float(d)], "fell": bool(f)}
                 for (a, b), (c, d), f in zip(grid, steady, tracked["fallen"], strict=True)]

@@ -73,6 +73,30 @@ def quadruped_mjcf(kp: float = KP_N_M_RAD, kv: float = KV_N_M_S_RAD) -> str:
 """
 
 
+def yaw_of(pose):
+    """Heading (...) of poses (..., >= 7) whose quaternion (w, x, y, z) sits at 3:7 (a free joint's qpos, the
+    quadruped's task state), numpy or torch."""
+    w, qx, qy, qz = pose[..., 3], pose[..., 4], pose[..., 5], pose[..., 6]
+    if isinstance(pose, np.ndarray):
+        lib = np
+    else:  # this module stays importable without torch
+        import torch as lib
+    return lib.arctan2(2 * (w * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+
+
+def set_down(model) -> np.ndarray:
+    """(nstate,) the full physics state (``mjSTATE_FULLPHYSICS``) of ``model`` with the robot just above the floor
+    at the origin, heading +x, legs at the standing angles: where every walk starts."""
+    import mujoco
+
+    data = mujoco.MjData(model)
+    data.qpos[2], data.qpos[3], data.qpos[7:] = STAND_HEIGHT_M + 0.02, 1.0, standing_joints()
+    mujoco.mj_forward(model, data)
+    state = np.empty(mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_FULLPHYSICS))
+    mujoco.mj_getState(model, data, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    return state
+
+
 def leg_ik(p: np.ndarray, side: float) -> np.ndarray:
     """Foot positions p (M, 3) relative to the hip joint, trunk axes -> joint angles (M, 3): hip, thigh, calf.
 

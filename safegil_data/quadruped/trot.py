@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from safegil_data.quadruped.model import HIP_OFFSET_M, STAND_HEIGHT_M, hips, leg_ik, sides
+from safegil_data.quadruped.model import HIP_OFFSET_M, STAND_HEIGHT_M, hips, leg_ik, sides, yaw_of
 
 PERIOD_S = 0.4  # 2.5 Hz
 DUTY = 0.5
@@ -29,8 +29,7 @@ COMMAND_BOX = ((-0.5, 1.5), (-1.0, 1.0))  # m/s, rad/s
 def heading_velocity(qpos: np.ndarray, qvel: np.ndarray, *, lateral: bool = False) -> np.ndarray:
     """(M, 2) forward speed along the trunk's heading and yaw rate, from free-joint qpos (M, 7), qvel (M, 6);
     ``lateral``: (M, 3) with the sideways speed (to the left) last."""
-    w, x, y, z = qpos[:, 3:7].T
-    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    yaw = yaw_of(qpos)
     c, s = np.cos(yaw), np.sin(yaw)
     out = [c * qvel[:, 0] + s * qvel[:, 1], qvel[:, 5]]
     if lateral:
@@ -93,6 +92,22 @@ def is_fallen(pose):
     return (pose[..., 2] < FALL_HEIGHT_M) | (upright < FALL_UPRIGHT)
 
 
+def random_switching(rng: np.random.Generator, robots: int):
+    """``targets`` for ``simulate``: each robot switches to a new command uniform in ``COMMAND_BOX`` every U(0.2, 1) s
+    (the benchmark's and the tests' stress of the trot; every draw from ``rng``)."""
+    switch = rng.uniform(0.2, 1.0, robots)  # (M,) when each robot next switches
+    (v0, v1), (w0, w1) = COMMAND_BOX
+
+    def targets(t: float, previous: np.ndarray) -> np.ndarray:
+        due = t >= switch
+        out = previous.copy()
+        out[due] = np.stack((rng.uniform(v0, v1, due.sum()), rng.uniform(w0, w1, due.sum())), axis=1)
+        switch[due] = t + rng.uniform(0.2, 1.0, due.sum())
+        return out
+
+    return targets
+
+
 def simulate(targets, robots: int, seconds: float, *, nthread: int = 0) -> dict:
     """Walk ``robots`` copies for ``seconds`` on flat ground; ``targets(t, previous (M, 2)) -> (M, 2)`` gives each
     robot's (v, omega) command at time t. The MuJoCo black box steps them, one command at a time, with the trot
@@ -100,18 +115,15 @@ def simulate(targets, robots: int, seconds: float, *, nthread: int = 0) -> dict:
     ``t`` (T,), ``velocity`` (T, M, 2), ``command`` (T, M, 2), and ``fallen`` (M,) with ``fall_time_s``."""
     import mujoco
 
-    from safegil_data.quadruped.model import quadruped_mjcf, standing_joints
+    from safegil_data.quadruped.model import quadruped_mjcf, set_down
     from safegil_data.worlds.mujoco_rollout import MujocoRollout, state_layout
 
     model = mujoco.MjModel.from_xml_string(quadruped_mjcf())
-    data = mujoco.MjData(model)
-    data.qpos[2], data.qpos[3], data.qpos[7:] = STAND_HEIGHT_M + 0.02, 1.0, standing_joints()
-    mujoco.mj_forward(model, data)
     layout = state_layout(model)
     controller = Trot(layout)
     kernel = MujocoRollout(model, controller, nthread=nthread)
     initial = np.zeros(kernel.width)  # the full physics state, then the trot's memory (zero: phase 0, at rest)
-    mujoco.mj_getState(model, data, initial[:kernel.nstate], mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    initial[:kernel.nstate] = set_down(model)
     world = np.tile(initial, (robots, 1))  # (M, width)
     qpos, qvel = layout["qpos"], layout["qvel"]
     command = np.zeros((robots, 2))

@@ -14,7 +14,7 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
-from safegil_data.quadruped.model import LEGS, STAND_HEIGHT_M, quadruped_mjcf, standing_joints
+from safegil_data.quadruped.model import LEGS, quadruped_mjcf, set_down
 from safegil_data.quadruped.trot import Trot
 
 JOINT_NAMES = tuple(f"{leg}_{joint}" for leg, _, _ in LEGS for joint in ("hip", "thigh", "calf"))
@@ -39,13 +39,6 @@ def to_task(w: torch.Tensor) -> torch.Tensor:
     return torch.cat((w[..., 1:TIME + 1], w[..., :1], w[..., TIME + 1:]), dim=-1)
 
 
-def yaw_of(x):
-    """Heading (...) of task states (..., >= 7), numpy or torch (atan2 of the trunk quaternion)."""
-    w, qx, qy, qz = x[..., 3], x[..., 4], x[..., 5], x[..., 6]
-    lib = torch if isinstance(x, torch.Tensor) else np
-    return lib.arctan2(2 * (w * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
-
-
 def build(command_period_s: float, margin: Callable, u_low: torch.Tensor, u_high: torch.Tensor,
           nthread: int | None = None):
     """The robot with its trot as a ``MujocoDynamics`` world whose states are reordered task states."""
@@ -63,14 +56,8 @@ def build(command_period_s: float, margin: Callable, u_low: torch.Tensor, u_high
 def settled_stance(world) -> np.ndarray:
     """(44,) float64 task state: the robot set down on its feet at the origin, heading +x, then standing (trotting
     in place) for ``SETTLE_COMMANDS`` commands; time reset to 0."""
-    import mujoco
-
-    model = world.rollout.model
-    data = mujoco.MjData(model)
-    data.qpos[2], data.qpos[3], data.qpos[7:] = STAND_HEIGHT_M + 0.02, 1.0, standing_joints()
-    mujoco.mj_forward(model, data)
     initial = np.zeros(world.rollout.width)
-    mujoco.mj_getState(model, data, initial[:world.rollout.nstate], mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    initial[:world.rollout.nstate] = set_down(world.rollout.model)
     settled = world.rollout.run(initial[None], np.zeros((1, SETTLE_COMMANDS, 2)))[0, -1]  # (width,)
     state = to_task(torch.from_numpy(settled)).numpy().copy()
     state[0:2] = 0.0  # the stance's small drift is not part of where the robot starts
@@ -90,15 +77,15 @@ def placed(stance: np.ndarray, px: float, py: float, yaw: float) -> np.ndarray:
     return state
 
 
-def model_view(states: np.ndarray) -> dict[str, np.ndarray]:
-    """The MJCF's geoms posed along task states (T, 44), for a 3D view: MuJoCo's own kinematics of each frame.
+def model_view(model, states: np.ndarray) -> dict[str, np.ndarray]:
+    """The geoms of ``model`` (the robot's MjModel) posed along task states (T, 44), for a 3D view: MuJoCo's own
+    kinematics of each frame.
 
     Returns ``trunk_center`` (T, 3), ``trunk_quat_xyzw`` (T, 4), ``trunk_half_size`` (3,), ``legs`` (T, C, 2, 3)
     the end points of the leg capsules, ``feet`` (T, 4, 3) foot centers in LEGS order.
     """
     import mujoco
 
-    model = mujoco.MjModel.from_xml_string(quadruped_mjcf())
     data = mujoco.MjData(model)
     box = int(np.flatnonzero(model.geom_type == mujoco.mjtGeom.mjGEOM_BOX)[0])
     capsules = np.flatnonzero(model.geom_type == mujoco.mjtGeom.mjGEOM_CAPSULE)

@@ -15,7 +15,7 @@ import torch
 
 from safegil_data.mppi import MPPIConfig
 from safegil_data.navigation import GridSpec
-from safegil_data.quadruped.model import FOOT_RADIUS_M, LEGS, hips, leg_fk, sides
+from safegil_data.quadruped.model import FOOT_RADIUS_M, LEGS, hips, leg_fk, sides, yaw_of
 from safegil_data.quadruped.world import (
     JOINT_NAMES,
     NQ,
@@ -24,7 +24,6 @@ from safegil_data.quadruped.world import (
     build,
     placed,
     settled_stance,
-    yaw_of,
 )
 from safegil_data.registry import register_system
 from safegil_data.scenes import Scene, SceneBatch
@@ -241,7 +240,8 @@ class Quadruped(TaskSystem):
         contacts = (self.foot_heights(x) < CONTACT_HEIGHT_M).numpy()  # (T, 4)
         series = {f"feet/{leg}_contact": contacts[:, i].astype(np.float64) for i, (leg, _, _) in enumerate(LEGS)}
         series["trunk_height_m"] = states[:, 2].astype(np.float64)
-        return {"outline": outline + states[:, None, :2], "series": series, "model_view": model_view(states),
+        return {"outline": outline + states[:, None, :2], "series": series,
+                "model_view": model_view(self.world.rollout.model, states),
                 "contacts": contacts}
 
     def describe(self) -> dict:

@@ -10,7 +10,8 @@ import torch
 mujoco = pytest.importorskip("mujoco")
 
 from safegil_data.mppi import MPPIAdversary, MPPIConfig  # noqa: E402
-from safegil_data.quadruped.world import placed, to_task, to_world, yaw_of  # noqa: E402
+from safegil_data.quadruped.model import yaw_of  # noqa: E402
+from safegil_data.quadruped.world import placed, to_task, to_world  # noqa: E402
 from safegil_data.registry import make_system  # noqa: E402
 from safegil_data.scenes import Obstacle, Scene, SceneBatch, default_test_scene, load_scene  # noqa: E402
 from safegil_data.systems.quadruped import FALLEN_MARGIN_M, FOOTPRINT_HALF_M  # noqa: E402

@@ -37,19 +37,8 @@ def test_the_trot_follows_a_command_without_falling(command):
 
 
 def test_random_command_switching_over_the_box_does_not_throw_it():
-    from safegil_data.quadruped.trot import COMMAND_BOX
+    from safegil_data.quadruped.trot import random_switching
 
-    rng = np.random.default_rng(0)
-    switch = rng.uniform(0.2, 1.0, 8)
-    (v0, v1), (w0, w1) = COMMAND_BOX
-
-    def targets(t, previous):
-        due = t >= switch
-        out = previous.copy()
-        out[due] = np.stack((rng.uniform(v0, v1, due.sum()), rng.uniform(w0, w1, due.sum())), axis=1)
-        switch[due] = t + rng.uniform(0.2, 1.0, due.sum())
-        return out
-
-    log = simulate(targets, robots=8, seconds=6.0)
+    log = simulate(random_switching(np.random.default_rng(0), 8), robots=8, seconds=6.0)
     assert not log["fallen"].any()
     assert np.abs(log["command"]).max() > 0.9  # the commands did reach the box's corners
