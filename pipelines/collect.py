@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import inspect
 import json
 import shlex
 import time
@@ -31,6 +32,7 @@ from safegil_data.systems.task import TaskSystem
 
 SAFEGIL_DIR = "safegil"  # inside the dataset root: resolved config, recording, collection summary
 RECORDING = "recording.rrd"
+REPLAY_OPTIONS = {"out", "config", "record", "overwrite", "resume", "workers", "ray_address"}  # beside --config
 
 
 @dataclass(frozen=True)
@@ -262,16 +264,10 @@ def collect_command(
 ) -> None:
     """Collect demonstrations (paper Algorithm 1) into a LeRobot dataset: the expert's label is `action`."""
     if config is not None:
-        given = {name: value for name, value, default in (
-            ("--system", system, None), ("--method", method, None), ("--episodes", episodes, None),
-            ("--seed", seed, 0), ("--scene", scene, None), ("--track", track, None), ("--rounds", rounds, 4),
-            ("--beta", beta, 0.5), ("--alpha", alpha, None), ("--dagger-steps", dagger_steps, 1000),
-            ("--dagger-hidden", dagger_hidden, "64,64,64"), ("--d-bar-max", d_bar_max, None),
-            ("--samples", samples, None), ("--horizon", horizon, None), ("--top-k", top_k, None),
-            ("--temperature", temperature, None), ("--max-steps", max_steps, None), ("--batch-size", batch_size, 128),
-            ("--device", device, "cpu"), ("--compile", compile, False), ("--adversary-dynamics", adversary_dynamics,
-                                                                          None),
-            ("--dynamics", dynamics, None), ("--repo-id", repo_id, None)) if value != default}
+        arguments = locals()  # every parameter, before anything else is bound
+        parameters = inspect.signature(collect_command).parameters
+        given = [f"--{name.replace('_', '-')}" for name, parameter in parameters.items()
+                 if name not in REPLAY_OPTIONS and arguments[name] != parameter.default]
         if given:
             raise SafegilError(f"--config replays every setting; drop {', '.join(given)}")
         path = run(replayed(config, out, record=record, overwrite=overwrite, resume=resume,
