@@ -1,4 +1,5 @@
-"""Stage `train`: MLP behavior cloning through lerobot's own training loop, one run per seed."""
+"""Stage `train`: the MLP policy from a dataset, one run per seed: behavior cloning through lerobot's own training
+loop (the default), or GAIL (PPO on a discriminator's reward in the system's world, torchrl's losses)."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ import typer
 from pipelines._cli import int_list, one_line_errors
 from safegil_data.dataset_files import check_dataset, safegil_config
 from safegil_data.errors import SafegilError, check_device
+from safegil_data.gail.config import GailConfig
 from safegil_data.mlp import ACTIVATIONS
 from safegil_data.outputs import check_not_overlapping, staged_output, to_jsonable, write_json
 from safegil_data.provenance import PROVENANCE, data_provenance
@@ -35,6 +37,8 @@ class TrainConfig:
     num_workers: int = 0  # lerobot data-loader workers (default path only); each costs seconds to start
     fast_data: bool = True  # state-only datasets: frames in memory, a batch is one indexing operation
     episodes: int | None = None  # train on the dataset's first N demonstrations; None = all of them
+    method: str = "bc"  # a key of TRAINERS
+    gail: GailConfig = field(default_factory=GailConfig)  # method gail only
     overwrite: bool = False
     extra: dict = field(default_factory=dict)  # more SafegilMLPConfig fields
 
@@ -62,6 +66,8 @@ class TrainConfig:
             raise SafegilError(f"seeds={','.join(map(str, self.seeds))} must be distinct integers >= 0")
         if self.num_workers < 0:
             raise SafegilError(f"num_workers={self.num_workers} must be >= 0")
+        if self.method not in TRAINERS:
+            raise SafegilError(f"method={self.method!r} must be one of {', '.join(TRAINERS)}")
         object.__setattr__(self, "device", check_device(self.device))  # the resolved name is recorded
 
 
@@ -73,6 +79,20 @@ def dataset_identity(dataset: Path) -> tuple[str, str]:
     return "local/data", check_dataset(dataset).get("robot_type") or ""
 
 
+def _policy_config(config: TrainConfig, system: str):
+    from policies.configuration_safegil_mlp import SafegilMLPConfig
+
+    return SafegilMLPConfig(device=config.device, push_to_hub=False, hidden_dims=list(config.hidden_dims),
+                            activation=config.activation, optimizer_lr=config.lr, system=system, **config.extra)
+
+
+def _provenance(config: TrainConfig, seed: int, **extra) -> dict:
+    provenance = data_provenance(config.dataset)
+    if config.episodes is not None:  # the first N of the dataset's demonstrations
+        provenance["demonstrations"] = config.episodes
+    return {**provenance, **extra, "train_seed": seed}
+
+
 def train_one(config: TrainConfig, seed: int, output_dir: Path) -> Path:
     """lerobot's `train` with the safegil_mlp plugin; returns the final pretrained_model directory."""
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -81,12 +101,10 @@ def train_one(config: TrainConfig, seed: int, output_dir: Path) -> Path:
     from lerobot.scripts.lerobot_train import train
 
     import policies  # noqa: F401  (registers the plugin)
-    from policies.configuration_safegil_mlp import SafegilMLPConfig
     from safegil_data.training import lerobot_training_data
 
     repo_id, system = dataset_identity(config.dataset)
-    policy = SafegilMLPConfig(device=config.device, push_to_hub=False, hidden_dims=list(config.hidden_dims),
-                              activation=config.activation, optimizer_lr=config.lr, system=system, **config.extra)
+    policy = _policy_config(config, system)
     with lerobot_training_data(fast=config.fast_data):
         train(TrainPipelineConfig(
             dataset=DatasetConfig(repo_id=repo_id, root=str(config.dataset),
@@ -94,11 +112,58 @@ def train_one(config: TrainConfig, seed: int, output_dir: Path) -> Path:
             policy=policy,
             output_dir=output_dir, steps=config.steps, batch_size=config.batch_size, num_workers=config.num_workers,
             log_freq=config.log_freq, save_freq=config.steps, seed=seed))
-    provenance = data_provenance(config.dataset)
-    if config.episodes is not None:  # the first N of the dataset's demonstrations
-        provenance["demonstrations"] = config.episodes
-    write_json(output_dir / CHECKPOINT / PROVENANCE, {**provenance, "train_seed": seed})
+    write_json(output_dir / CHECKPOINT / PROVENANCE, _provenance(config, seed))
     return output_dir / CHECKPOINT
+
+
+def train_gail_one(config: TrainConfig, seed: int, output_dir: Path) -> Path:
+    """GAIL from the dataset's demonstrations; the checkpoint is lerobot's layout, the same policy and processors
+    as behavior cloning writes (so eval and lerobot-eval load it alike), with gail.json beside it."""
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    from lerobot.common.train_utils import get_step_checkpoint_dir, save_checkpoint, update_last_checkpoint
+    from lerobot.configs.default import DatasetConfig
+    from lerobot.configs.train import TrainPipelineConfig
+    from lerobot.datasets import LeRobotDataset
+    from lerobot.policies import make_policy, make_pre_post_processors
+
+    import policies  # noqa: F401  (registers the plugin)
+    from safegil_data.gail.trainer import train_gail
+    from safegil_data.progress import progress_bar
+    from safegil_data.registry import make_system
+    from safegil_data.training import InMemoryFrames
+
+    repo_id, system_name = dataset_identity(config.dataset)
+    system = make_system(system_name)
+    episodes = None if config.episodes is None else list(range(config.episodes))
+    cfg = TrainPipelineConfig(dataset=DatasetConfig(repo_id=repo_id, root=str(config.dataset), episodes=episodes),
+                              policy=_policy_config(config, system_name), output_dir=output_dir,
+                              steps=config.gail.iterations, batch_size=config.gail.minibatch, seed=seed)
+    cfg.validate()
+    dataset = LeRobotDataset(repo_id, root=config.dataset, episodes=episodes)
+    policy = make_policy(cfg.policy, ds_meta=dataset.meta)
+    pre, post = make_pre_post_processors(cfg.policy, dataset_stats=dataset.meta.stats)
+    frames = InMemoryFrames(dataset).columns
+    expert = pre({"observation.state": frames["observation.state"], "action": frames["action"]})
+
+    def normalize(obs):
+        return pre({"observation.state": obs.float()})["observation.state"]
+
+    with progress_bar(f"gail {system_name} seed {seed}", config.gail.iterations, "PPO iterations") as advance:
+        result = train_gail(system, policy.net, expert["observation.state"], expert["action"], normalize, post,
+                            config.gail, seed, on_iteration=lambda entry: advance(1))
+    checkpoint_dir = get_step_checkpoint_dir(output_dir, cfg.steps, cfg.steps)
+    save_checkpoint(checkpoint_dir, cfg.steps, cfg, policy.eval(), result.optimizer, None, pre, post)
+    update_last_checkpoint(checkpoint_dir)
+    write_json(output_dir / "gail.json", {"env_steps": result.env_steps, "seconds": result.seconds,
+                                          "reward_before": result.reward_before, "reward_after": result.reward_after,
+                                          "iterations": result.iterations})
+    write_json(output_dir / CHECKPOINT / PROVENANCE,
+               _provenance(config, seed, data_method=data_provenance(config.dataset)["method"], method="gail",
+                           env_steps=result.env_steps))
+    return output_dir / CHECKPOINT
+
+
+TRAINERS = {"bc": train_one, "gail": train_gail_one}  # --method: how a seed's policy is trained from the data
 
 
 def run(config: TrainConfig) -> Path:
@@ -106,7 +171,7 @@ def run(config: TrainConfig) -> Path:
     with staged_output(config.out_dir, overwrite=config.overwrite, inputs=[config.dataset]) as stage:
         for seed in config.seeds:
             start = time.perf_counter()
-            train_one(config, seed, stage / f"seed_{seed}")
+            TRAINERS[config.method](config, seed, stage / f"seed_{seed}")
             timings[f"seed_{seed}"] = time.perf_counter() - start
         write_json(stage / "train.json", {"config": to_jsonable(config), "system": dataset_identity(config.dataset)[1],
                                           "checkpoints": {f"seed_{s}": str(Path(f"seed_{s}") / CHECKPOINT)
@@ -134,7 +199,7 @@ def train_command(
     out: Annotated[Path, typer.Option("--out", help="Output directory: seed_<s>/ lerobot runs and train.json.")],
     seed: Annotated[int, typer.Option(help="Training seed.")] = 0,
     seeds: Annotated[str | None, typer.Option(help="Comma-separated seeds (overrides --seed), e.g. 0,1,2.")] = None,
-    steps: Annotated[int, typer.Option(help="Optimizer steps.")] = 3000,
+    steps: Annotated[int, typer.Option(help="Optimizer steps (behavior cloning).")] = 3000,
     batch_size: Annotated[int, typer.Option(help="Batch size (frames).")] = 256,
     lr: Annotated[float, typer.Option(help="Adam learning rate.")] = 1e-3,
     hidden: Annotated[str, typer.Option(help="Hidden layer sizes, comma-separated.")] = "64,64,64",
@@ -145,13 +210,21 @@ def train_command(
     num_workers: Annotated[int, typer.Option(help="Data-loader worker processes (0 = in the main process).")] = 0,
     episodes: Annotated[int | None, typer.Option(help="Train on the dataset's first N demonstrations (default: "
                                                       "all).", show_default=False)] = None,
+    method: Annotated[str, typer.Option(help="bc (behavior cloning, lerobot's loop) or gail (PPO on a "
+                                             "discriminator's reward in the system's world).")] = "bc",
+    env_steps: Annotated[int, typer.Option(help="GAIL: policy transitions in the world, in all.")] = 200_000,
+    gail_envs: Annotated[int, typer.Option(help="GAIL: episodes simulated side by side.")] = 64,
+    gail_bc_steps: Annotated[int, typer.Option(help="GAIL: behavior-cloning steps that warm-start the policy "
+                                                    "(0 = plain GAIL).")] = 0,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
 ) -> None:
-    """Behavior cloning of the expert's labels with lerobot's training loop (the safegil_mlp plugin)."""
+    """Train the MLP policy from a dataset: behavior cloning of the expert's labels with lerobot's training loop
+    (the safegil_mlp plugin), or GAIL (--method gail)."""
     seed_list = int_list("--seeds", seeds) if seeds else (seed,)
     dims = int_list("--hidden", hidden)
     path = run(TrainConfig(dataset=dataset, out_dir=out, seeds=seed_list, steps=steps, batch_size=batch_size,
                            lr=lr, hidden_dims=dims, activation=activation, device=device, num_workers=num_workers,
-                           fast_data=fast_data, episodes=episodes, overwrite=overwrite))
+                           fast_data=fast_data, episodes=episodes, method=method, overwrite=overwrite,
+                           gail=GailConfig(env_steps=env_steps, num_envs=gail_envs, bc_steps=gail_bc_steps)))
     for ckpt in checkpoints(path):
         typer.echo(f"checkpoint: {ckpt}")

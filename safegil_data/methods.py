@@ -1,7 +1,7 @@
 """Methods by name: what each is called in reports and cards, and how it collects (an injector, or rounds).
 
-Injectors (``safegil_data.injectors``) and on-policy methods (``safegil_data.dagger``) register here when their
-modules load; nothing else lists method names. ``expert`` is the reference row of every evaluation.
+Injectors (``safegil_data.injectors``), on-policy methods (``safegil_data.dagger``, ``safegil_data.dart``) and
+training methods (``safegil_data.gail``) register here when their modules load; nothing else lists method names. ``expert`` is the reference row of every evaluation.
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import importlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-_BUILTIN_MODULES = ("safegil_data.injectors", "safegil_data.dagger", "safegil_data.dart")
+_BUILTIN_MODULES = ("safegil_data.injectors", "safegil_data.dagger", "safegil_data.dart", "safegil_data.gail.config")
 
 
 @dataclass(frozen=True)
