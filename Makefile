@@ -16,7 +16,7 @@ EPISODES ?= 40
 SEED ?= 0
 
 
-.PHONY: help setup test demo reproduce-quadrotor reproduce-quadruped qp-data qp-study qp-verify reproduce-racing race-filter lint verify bench bench-collect bench-write bench-train collect inspect clean
+.PHONY: help setup test demo reproduce-quadrotor reproduce-quadruped qp-data qp-noise-data qp-study qp-verify reproduce-racing race-filter lint verify bench bench-collect bench-write bench-train collect inspect clean
 
 help:
 	@echo "make demo          the whole pipeline on the embedded default, small and fast (installs first)"
@@ -68,7 +68,8 @@ demo: setup
 	@echo "  report/    report.md, report.png"
 	@echo "recordings: $(BIN)/safegil view $(DEMO)/data/guided $(DEMO)/data/vanilla $(DEMO)/runs"
 
-# The paper-scale quadrotor study (Sec. IV-D): 80 demonstrations, four methods, 10 training seeds (the paper's),
+# The paper-scale quadrotor study (Sec. IV-D): 80 demonstrations, five methods (DART: REPRO_DART_ROUNDS rounds of
+# 80 / REPRO_DART_ROUNDS), 10 training seeds (the paper's),
 # evaluated on the shipped test scene (100 starts; 4D model and 6-DoF MuJoCo) and on a suite of unseen scenes
 # from the training distribution (SUITE_SCENES x SUITE_STARTS, 4D model).
 # Torch runs on one thread per process: the MLP is small and, on 2 cores, two busy processes thrash.
@@ -78,7 +79,8 @@ REPRO_STEPS ?= 2000
 SUITE_SCENES ?= 20
 SUITE_STARTS ?= 20
 SCENE_SEED ?= 0
-METHODS := none mpc-safegil gaussian uniform
+METHODS := none mpc-safegil gaussian uniform dart
+REPRO_DART_ROUNDS ?= 4
 
 # One target per method (quad-none, quad-mpc-safegil, ..., quad-expert): `make -j2 reproduce-quadrotor` runs two
 # at a time. Every run writes only its own directories, and the result does not depend on the order.
@@ -90,7 +92,8 @@ reproduce-quadrotor: $(QUAD_RUNS)
 quad-%: export OMP_NUM_THREADS := 1
 quad-%: setup
 	@if [ $* = expert ]; then p=expert; else \
-	  $(BIN)/safegil collect --system quadrotor --method $* --episodes 80 --seed $(SEED) --out $(REPRO)/data/$* \
+	  $(BIN)/safegil collect --system quadrotor --method $* --seed $(SEED) --out $(REPRO)/data/$* \
+	    $(if $(filter $*,dart),--episodes $$((80 / $(REPRO_DART_ROUNDS))) --rounds $(REPRO_DART_ROUNDS),--episodes 80) \
 	    --overwrite --no-record && \
 	  $(BIN)/safegil train --dataset $(REPRO)/data/$* --out $(REPRO)/train/$* --seeds $(REPRO_SEEDS) \
 	    --steps $(REPRO_STEPS) --overwrite || exit 1; \
@@ -105,7 +108,8 @@ quad-%: setup
 # The F1TENTH racing study (Sec. IV-C): five methods, 10 training seeds, on the shipped training track (two laps
 # from 100 random starts), the unseen test track (one lap), with and without the predictive safety filter (H = 50
 # steps, predicted at 10 Hz) for BC and MPC-SafeGIL, and a suite of unseen tracks: the test track and two more
-# made for it (triangle, clover), one lap each. DAgger gets the same number of episodes in all, over its rounds.
+# made for it (triangle, clover), one lap each. DAgger and DART get the same number of episodes in all, over their
+# rounds.
 RACE := $(OUT)/reproduce_racing
 RACE_SEEDS ?= 0,1,2,3,4,5,6,7,8,9
 RACE_STEPS ?= 1000
@@ -113,7 +117,8 @@ RACE_EPISODES ?= 12
 RACE_ROUNDS ?= 3
 RACE_HIDDEN ?= 256,256
 RACE_STARTS ?= 100
-RACE_METHODS := none mpc-safegil gaussian uniform dagger
+RACE_METHODS := none mpc-safegil gaussian uniform dagger dart
+RACE_ROUND_METHODS := dagger dart
 TRACKS := safegil_data/assets/tracks
 TEST_TRACK := $(TRACKS)/test_centerline.csv
 SUITE_TRACKS := --track $(TEST_TRACK) --track $(TRACKS)/triangle_centerline.csv --track $(TRACKS)/clover_centerline.csv
@@ -140,7 +145,8 @@ race-filter: setup
 race-%: export OMP_NUM_THREADS := 1
 race-%: setup
 	@if [ $* = expert ]; then p=expert; else \
-	  if [ $* = dagger ]; then n=$$(( $(RACE_EPISODES) / $(RACE_ROUNDS) )); else n=$(RACE_EPISODES); fi; \
+	  if [ -n "$(filter $*,$(RACE_ROUND_METHODS))" ]; then n=$$(( $(RACE_EPISODES) / $(RACE_ROUNDS) )); \
+	  else n=$(RACE_EPISODES); fi; \
 	  $(BIN)/safegil collect --system racecar --method $* --episodes $$n --rounds $(RACE_ROUNDS) \
 	    --dagger-steps $(RACE_STEPS) --dagger-hidden $(RACE_HIDDEN) --seed $(SEED) --out $(RACE)/data/$* --overwrite && \
 	  $(BIN)/safegil train --dataset $(RACE)/data/$* --out $(RACE)/train/$* --seeds $(RACE_SEEDS) \
@@ -170,11 +176,16 @@ QP_SUITE_SCENES ?= 10
 QP_SUITE_STARTS ?= 10
 QP_DBARS ?= 0.3 0.5
 QP_DBAR_EPISODES ?= 80
+QP_NOISE_METHODS ?= gaussian uniform dart
+QP_GAIL_DEMOS ?= $(QP_DEMOS)
+QP_GAIL_STEPS ?= 300000
+QP_DART_ROUNDS ?= 4
 
 # One target per policy (qp-run-none-20, ..., qp-run-mpc-safegil-d0.3-80, qp-run-expert): `make -j2 qp-study`
 # trains and evaluates two at a time (one torch thread each); the data are made first, one collection at a time.
 QP_RUNS := $(foreach m,none mpc-safegil,$(foreach n,$(QP_DEMOS),qp-run-$(m)-$(n))) \
-  $(foreach d,$(QP_DBARS),qp-run-mpc-safegil-d$(d)-$(QP_DBAR_EPISODES)) qp-run-expert
+  $(foreach d,$(QP_DBARS),qp-run-mpc-safegil-d$(d)-$(QP_DBAR_EPISODES)) \
+  $(foreach m,$(QP_NOISE_METHODS),qp-run-$(m)-80) $(foreach n,$(QP_GAIL_DEMOS),qp-gail-$(n)) qp-run-expert
 
 reproduce-quadruped: qp-data
 	$(MAKE) --no-print-directory -j2 qp-study
@@ -183,15 +194,25 @@ qp-study: $(QP_RUNS)
 	$(BIN)/safegil report --runs $(QP)/runs --out $(QP)/report --overwrite
 
 # qp-run-<dataset>-<N>: the first N demonstrations of data/<dataset>, QP_SEEDS training seeds, both evaluations.
+qp-eval = $(BIN)/safegil eval --policy $(1) --system quadruped --starts $(QP_STARTS) --out $(QP)/runs/test_scene/$(2) \
+	  --overwrite --no-record && \
+	$(BIN)/safegil eval --policy $(1) --system quadruped --scenes $(QP_SUITE_SCENES) --scene-seed 0 \
+	  --starts $(QP_SUITE_STARTS) --out $(QP)/runs/suite/$(2) --overwrite --no-record
+
 qp-run-%: export OMP_NUM_THREADS := 1
 qp-run-%: setup
 	@name=$*; if [ $$name = expert ]; then p=expert; else \
 	  $(BIN)/safegil train --dataset $(QP)/data/$${name%-*} --episodes $${name##*-} --out $(QP)/train/$$name \
 	    --seeds $(QP_SEEDS) --steps $(QP_STEPS) --overwrite || exit 1; p=$(QP)/train/$$name; fi; \
-	$(BIN)/safegil eval --policy $$p --system quadruped --starts $(QP_STARTS) --out $(QP)/runs/test_scene/$$name \
-	  --overwrite --no-record && \
-	$(BIN)/safegil eval --policy $$p --system quadruped --scenes $(QP_SUITE_SCENES) --scene-seed 0 \
-	  --starts $(QP_SUITE_STARTS) --out $(QP)/runs/suite/$$name --overwrite --no-record
+	$(call qp-eval,$$p,$$name)
+
+# qp-gail-<N> (Fig. 4): GAIL from the first N expert demonstrations (the BC data), QP_GAIL_STEPS transitions of
+# the robot per seed.
+qp-gail-%: export OMP_NUM_THREADS := 1
+qp-gail-%: setup
+	$(BIN)/safegil train --method gail --dataset $(QP)/data/none --episodes $* --env-steps $(QP_GAIL_STEPS) \
+	  --out $(QP)/train/gail-$* --seeds $(QP_SEEDS) --overwrite
+	$(call qp-eval,$(QP)/train/gail-$*,gail-$*)
 
 # The budget adversary against the paper's setting, both through the robot (200 states; about 50 min here).
 qp-verify: setup
@@ -203,11 +224,23 @@ qp-data: setup
 	$(BIN)/safegil collect --system quadruped --method none --episodes 80 --seed $(SEED) --out $(QP)/data/none --overwrite
 	$(BIN)/safegil collect --system quadruped --method mpc-safegil --episodes 80 --seed $(SEED) \
 	  --out $(QP)/data/mpc-safegil --overwrite
+	$(MAKE) --no-print-directory qp-noise-data
 	@set -e; for d in $(QP_DBARS); do \
 	  $(BIN)/safegil collect --system quadruped --method mpc-safegil --d-bar-max $$d --episodes $(QP_DBAR_EPISODES) \
 	    --seed $(SEED) \
 	    --out $(QP)/data/mpc-safegil-d$$d --overwrite --no-record; done
 	$(BIN)/safegil inspect $(QP)/data/mpc-safegil --against $(QP)/data/none --out $(QP)/inspect --overwrite
+
+# Fig. 5's baselines at 80 demonstrations: Gaussian and uniform noise, and DART (QP_DART_ROUNDS rounds of
+# 80 / QP_DART_ROUNDS episodes each, round 0 being the expert's own).
+qp-noise-data: export OMP_NUM_THREADS := 1
+qp-noise-data: setup
+	@set -e; for m in $(filter-out dart,$(QP_NOISE_METHODS)); do \
+	  $(BIN)/safegil collect --system quadruped --method $$m --episodes 80 --seed $(SEED) \
+	    --out $(QP)/data/$$m --overwrite --no-record; done
+	$(if $(filter dart,$(QP_NOISE_METHODS)),$(BIN)/safegil collect --system quadruped --method dart \
+	  --rounds $(QP_DART_ROUNDS) --episodes $$((80 / $(QP_DART_ROUNDS))) --seed $(SEED) \
+	  --out $(QP)/data/dart --overwrite --no-record)
 
 verify: setup
 	$(BIN)/safegil verify dubins --out $(OUT)/verify --device $(DEVICE) --overwrite

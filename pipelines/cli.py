@@ -28,7 +28,7 @@ STAGES = {
     "inspect": ("pipelines.inspect", "inspect_command",
                 "Histogram of l(x), frames within 0.2 m, negative forward velocity, terminations: a PNG and a JSON."),
     "train": ("pipelines.train", "train_command",
-              "Behavior cloning of the expert's labels with lerobot's training loop (the safegil_mlp plugin)."),
+              "The MLP policy from a dataset: behavior cloning with lerobot's training loop, or GAIL (--method gail)."),
     "eval": ("pipelines.evaluate", "eval_command",
              "Closed-loop rollouts from N starts per scene: success, collision and timeout rates, margins, distance."),
     "report": ("pipelines.report", "report_command",

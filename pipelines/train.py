@@ -212,19 +212,26 @@ def train_command(
                                                       "all).", show_default=False)] = None,
     method: Annotated[str, typer.Option(help="bc (behavior cloning, lerobot's loop) or gail (PPO on a "
                                              "discriminator's reward in the system's world).")] = "bc",
-    env_steps: Annotated[int, typer.Option(help="GAIL: policy transitions in the world, in all.")] = 200_000,
-    gail_envs: Annotated[int, typer.Option(help="GAIL: episodes simulated side by side.")] = 64,
-    gail_bc_steps: Annotated[int, typer.Option(help="GAIL: behavior-cloning steps that warm-start the policy "
-                                                    "(0 = plain GAIL).")] = 0,
+    env_steps: Annotated[int | None, typer.Option(help=f"GAIL: policy transitions in the world, in all (default: "
+                                                       f"{GailConfig.env_steps:,}).", show_default=False)] = None,
+    gail_envs: Annotated[int | None, typer.Option(help=f"GAIL: episodes simulated side by side (default: "
+                                                       f"{GailConfig.num_envs}).", show_default=False)] = None,
+    gail_bc_steps: Annotated[int | None, typer.Option(help="GAIL: behavior-cloning steps that warm-start the policy "
+                                                           "(default: 0, plain GAIL).", show_default=False)] = None,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
 ) -> None:
     """Train the MLP policy from a dataset: behavior cloning of the expert's labels with lerobot's training loop
     (the safegil_mlp plugin), or GAIL (--method gail)."""
     seed_list = int_list("--seeds", seeds) if seeds else (seed,)
     dims = int_list("--hidden", hidden)
+    gail_flags = {"num_envs": gail_envs, "env_steps": env_steps, "bc_steps": gail_bc_steps}
+    given = {key: value for key, value in gail_flags.items() if value is not None}
+    if given and method != "gail":
+        raise SafegilError(f"--env-steps, --gail-envs and --gail-bc-steps set GAIL's training; --method {method} "
+                           "takes none of them")
     path = run(TrainConfig(dataset=dataset, out_dir=out, seeds=seed_list, steps=steps, batch_size=batch_size,
                            lr=lr, hidden_dims=dims, activation=activation, device=device, num_workers=num_workers,
                            fast_data=fast_data, episodes=episodes, method=method, overwrite=overwrite,
-                           gail=GailConfig(env_steps=env_steps, num_envs=gail_envs, bc_steps=gail_bc_steps)))
+                           gail=GailConfig(**given)))
     for ckpt in checkpoints(path):
         typer.echo(f"checkpoint: {ckpt}")
