@@ -14,6 +14,7 @@ import torch
 import typer
 
 from pipelines._cli import one_line_errors
+from safegil_data.distributed import ClusterConfig
 from safegil_data.errors import SafegilError, check_device
 from safegil_data.evaluation import (
     ExpertController,
@@ -55,6 +56,7 @@ class EvalConfig:
     device: str = "cpu"
     record: bool = True
     overwrite: bool = False
+    cluster: ClusterConfig = ClusterConfig()  # --workers / --ray-address: one Ray task per (checkpoint, scene)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "scenes", tuple(Path(p) for p in self.scenes))
@@ -184,13 +186,10 @@ def evaluate_case(config: EvalConfig, case: EvalCase, checkpoint: Path | None) -
     return metrics, result
 
 
-def evaluate_checkpoint(config: EvalConfig, cases: list[EvalCase], checkpoint: Path | None) -> tuple[dict, list]:
-    """Every case for one checkpoint: totals over all starts (today's fields) plus per-scene rates."""
-    per_scene, results = [], []
-    for case in cases:
-        metrics, result = evaluate_case(config, case, checkpoint)
-        per_scene.append(metrics)
-        results.append(result)
+def checkpoint_metrics(evaluated: list[tuple[dict, object]]) -> tuple[dict, list]:
+    """Every case of one checkpoint, as ``evaluate_case`` gave them: totals over all starts plus per-scene rates."""
+    per_scene = [metrics for metrics, _ in evaluated]
+    results = [result for _, result in evaluated]
     per_start = [s for m in per_scene for s in m["per_start"]]
     totals = _rates([s["outcome"] for s in per_start], np.array([s["min_margin_m"] for s in per_start]),
                     np.array([s["distance_m"] for s in per_start]))
@@ -209,16 +208,29 @@ def run(config: EvalConfig) -> Path:
     cases = evaluation_cases(config)
     ckpts = [None] if config.policy == "expert" else checkpoints(Path(config.policy))
     with staged_output(config.out_dir, overwrite=config.overwrite, inputs=config.inputs) as stage:
-        per_checkpoint = []
-        with progress_bar(f"eval {config.system}", len(ckpts), "checkpoints") as advance:
-            for ckpt in ckpts:
-                metrics, results = evaluate_checkpoint(config, cases, ckpt)
-                metrics.update(checkpoint_provenance(ckpt))
-                if metrics.get("method"):  # what the report calls it, so that it needs no method's code to know
-                    info = method_info(metrics["method"])
-                    metrics.update(method_label=info.label, method_order=info.order)
-                per_checkpoint.append((metrics, results))
+        jobs = [(config, case, ckpt) for ckpt in ckpts for case in cases]  # checkpoint-major: the result's order
+        evaluated: list[tuple[dict, object]] = []
+        with progress_bar(f"eval {config.system}", len(jobs), "checkpoint x scene") as advance:
+
+            def take(_, result) -> None:
+                evaluated.append(result)
                 advance(1)
+
+            if config.cluster.enabled:
+                from safegil_data.distributed import map_on_cluster
+
+                map_on_cluster(config.cluster, evaluate_case, jobs, on_result=take)
+            else:
+                for i, job in enumerate(jobs):
+                    take(i, evaluate_case(*job))
+        per_checkpoint = []
+        for k, ckpt in enumerate(ckpts):
+            metrics, results = checkpoint_metrics(evaluated[k * len(cases):(k + 1) * len(cases)])
+            metrics.update(checkpoint_provenance(ckpt))
+            if metrics.get("method"):  # what the report calls it, so that it needs no method's code to know
+                info = method_info(metrics["method"])
+                metrics.update(method_label=info.label, method_order=info.order)
+            per_checkpoint.append((metrics, results))
         summary = {k: float(np.mean([m[k] for m, _ in per_checkpoint])) for k in RATES}
         first_system = cases[0].system
         report = {**summary, "n_episodes": sum(len(c.starts) for c in cases), "n_checkpoints": len(per_checkpoint),
@@ -255,7 +267,7 @@ def recording_id(config: EvalConfig) -> str:
     """Unique per artifact, stable per content: two evaluations open side by side in Rerun do not merge."""
     import hashlib
 
-    resolved = json.dumps(to_jsonable(config) | {"out_dir": None, "overwrite": None,
+    resolved = json.dumps(to_jsonable(config) | {"out_dir": None, "overwrite": None, "cluster": None,
                                                  "policy": str(Path(config.policy).resolve())
                                                  if config.policy != "expert" else "expert"}, sort_keys=True)
     return f"eval-{config.out_dir.name}-{hashlib.sha256(resolved.encode()).hexdigest()[:12]}"
@@ -308,6 +320,10 @@ def eval_command(
     seed: Annotated[int, typer.Option(help="Seed of the expert's samples (expert and safety filter).")] = 0,
     device: Annotated[str, typer.Option(help="auto, cpu or cuda (auto: cuda when torch sees a GPU).")] = "cpu",
     record: Annotated[bool, typer.Option(help="Write eval.rrd.")] = True,
+    workers: Annotated[int, typer.Option(help="Spread (checkpoint, scene) evaluations over a local Ray cluster of "
+                                              "this many workers (started and stopped here); 0 = one process.")] = 0,
+    ray_address: Annotated[str | None, typer.Option(help="Use an existing Ray cluster instead: auto or host:port "
+                                                         "(checkpoints must be on storage the workers see).")] = None,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
 ) -> None:
     """Closed-loop rollouts from N starts per scene: success, collision and timeout rates, margins, distance."""
@@ -315,7 +331,8 @@ def eval_command(
                           scene_seed=scene_seed, tracks=tuple(track or ()), laps=laps, starts=starts,
                           max_steps=max_steps, dynamics=dynamics, safety_filter=safety_filter,
                           filter_horizon=filter_horizon, filter_every=filter_every, seed=seed, device=device,
-                          record=record, overwrite=overwrite))
+                          record=record, overwrite=overwrite,
+                          cluster=ClusterConfig(workers=workers, address=ray_address)))
     m = json.loads((path / "metrics.json").read_text())
     extra = f", filter overrides {m['safety_filter_override_rate']:.1%}" if "safety_filter_override_rate" in m else ""
     typer.echo(f"{m['policy']} on {m['system']}, {m['evaluation']} ({m['n_checkpoints']} checkpoint(s), "

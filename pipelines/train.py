@@ -3,6 +3,7 @@ loop (the default), or GAIL (PPO on a discriminator's reward in the system's wor
 
 from __future__ import annotations
 
+import json
 import os
 import time
 from dataclasses import dataclass, field
@@ -13,6 +14,7 @@ import typer
 
 from pipelines._cli import int_list, one_line_errors
 from safegil_data.dataset_files import check_dataset, safegil_config
+from safegil_data.distributed import ClusterConfig
 from safegil_data.errors import SafegilError, check_device
 from safegil_data.gail.config import GailConfig
 from safegil_data.mlp import ACTIVATIONS
@@ -39,6 +41,7 @@ class TrainConfig:
     episodes: int | None = None  # train on the dataset's first N demonstrations; None = all of them
     method: str = "bc"  # a key of TRAINERS
     gail: GailConfig = field(default_factory=GailConfig)  # method gail only
+    cluster: ClusterConfig = ClusterConfig()  # --workers / --ray-address: one Ray task per seed
     overwrite: bool = False
     extra: dict = field(default_factory=dict)  # more SafegilMLPConfig fields
 
@@ -166,13 +169,67 @@ def train_gail_one(config: TrainConfig, seed: int, output_dir: Path) -> Path:
 TRAINERS = {"bc": train_one, "gail": train_gail_one}  # --method: how a seed's policy is trained from the data
 
 
+def trained_files(config: TrainConfig, seed: int) -> tuple[dict[str, bytes | str], float]:
+    """One seed trained in a scratch directory (on a Ray worker): its files (a symlink as its target, a str) by
+    relative path, and the wall time."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="safegil-train-") as scratch:
+        out = Path(scratch) / f"seed_{seed}"
+        start = time.perf_counter()
+        TRAINERS[config.method](config, seed, out)
+        seconds = time.perf_counter() - start
+        files: dict[str, bytes | str] = {}
+        for folder, dirs, names in os.walk(out):  # does not descend into symlinked directories (checkpoints/last)
+            for name in dirs + names:
+                path = Path(folder) / name
+                if path.is_symlink():
+                    files[str(path.relative_to(out))] = os.readlink(path)
+                elif path.is_file():
+                    files[str(path.relative_to(out))] = path.read_bytes()
+        return files, seconds
+
+
+def _place(files: dict[str, bytes | str], root: Path) -> None:
+    for relative, content in files.items():
+        path = root / relative
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if isinstance(content, str):
+            path.symlink_to(content)
+        else:
+            path.write_bytes(content)
+
+
+def _record_final_place(run_dir: Path, final: Path) -> None:
+    """lerobot's train_config.json names the directory it trained in (a staging area or a worker's scratch
+    directory); it names the place the run ends up in instead."""
+    for config_file in run_dir.glob("checkpoints/[0-9]*/pretrained_model/train_config.json"):
+        text = config_file.read_text()
+        recorded = json.loads(text).get("output_dir")
+        if recorded is not None:
+            config_file.write_text(text.replace(f'"output_dir": {json.dumps(recorded)}',
+                                                f'"output_dir": {json.dumps(str(final))}', 1))
+
+
 def run(config: TrainConfig) -> Path:
     timings = {}
     with staged_output(config.out_dir, overwrite=config.overwrite, inputs=[config.dataset]) as stage:
+        if config.cluster.enabled:
+            from safegil_data.distributed import map_on_cluster
+
+            def place(i: int, result) -> None:
+                files, seconds = result
+                _place(files, stage / f"seed_{config.seeds[i]}")
+                timings[f"seed_{config.seeds[i]}"] = seconds
+
+            map_on_cluster(config.cluster, trained_files, [(config, seed) for seed in config.seeds], on_result=place)
+        else:
+            for seed in config.seeds:
+                start = time.perf_counter()
+                TRAINERS[config.method](config, seed, stage / f"seed_{seed}")
+                timings[f"seed_{seed}"] = time.perf_counter() - start
         for seed in config.seeds:
-            start = time.perf_counter()
-            TRAINERS[config.method](config, seed, stage / f"seed_{seed}")
-            timings[f"seed_{seed}"] = time.perf_counter() - start
+            _record_final_place(stage / f"seed_{seed}", config.out_dir.resolve() / f"seed_{seed}")
         write_json(stage / "train.json", {"config": to_jsonable(config), "system": dataset_identity(config.dataset)[1],
                                           "checkpoints": {f"seed_{s}": str(Path(f"seed_{s}") / CHECKPOINT)
                                                           for s in config.seeds},
@@ -218,6 +275,10 @@ def train_command(
                                                        f"{GailConfig.num_envs}).", show_default=False)] = None,
     gail_bc_steps: Annotated[int | None, typer.Option(help="GAIL: behavior-cloning steps that warm-start the policy "
                                                            "(default: 0, plain GAIL).", show_default=False)] = None,
+    workers: Annotated[int, typer.Option(help="Train the seeds on a local Ray cluster of this many workers (started "
+                                              "and stopped here); 0 = one process.")] = 0,
+    ray_address: Annotated[str | None, typer.Option(help="Use an existing Ray cluster instead: auto or host:port.")
+                           ] = None,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
 ) -> None:
     """Train the MLP policy from a dataset: behavior cloning of the expert's labels with lerobot's training loop
@@ -232,6 +293,6 @@ def train_command(
     path = run(TrainConfig(dataset=dataset, out_dir=out, seeds=seed_list, steps=steps, batch_size=batch_size,
                            lr=lr, hidden_dims=dims, activation=activation, device=device, num_workers=num_workers,
                            fast_data=fast_data, episodes=episodes, method=method, overwrite=overwrite,
-                           gail=GailConfig(**given)))
+                           gail=GailConfig(**given), cluster=ClusterConfig(workers=workers, address=ray_address)))
     for ckpt in checkpoints(path):
         typer.echo(f"checkpoint: {ckpt}")

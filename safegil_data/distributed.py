@@ -1,8 +1,11 @@
-"""Collection spread over a Ray cluster: waves of episodes are tasks, gathered in episode order by the driver.
+"""Work spread over a Ray cluster: collection's waves of episodes, evaluation's (checkpoint, scene) cases and
+training's seeds are tasks, gathered in their own order by the driver.
 
-Each wave carries its episodes' own seeds (the per-episode SeedSequence streams), so the dataset does not depend
-on the number of workers or on which task finishes first: the driver hands episodes to the writer in index
-order, exactly as one process does. A task whose worker dies is retried by Ray and gives the same episodes.
+Each task carries its own seeds (a wave its episodes' SeedSequence streams, a case its starts and controller
+seed, a training run its seed), so the result does not depend on the number of workers or on which task
+finishes first: the driver hands results on in order, exactly as one process does. A task whose worker dies is
+retried by Ray and gives the same result. Workers keep the driver's torch thread count (a matrix product rounds
+differently with another count) and get their share of the cores for the simulator.
 """
 
 from __future__ import annotations
@@ -52,35 +55,55 @@ def ray_cluster(config: ClusterConfig) -> Iterator[object]:
         ray.shutdown()
 
 
-def _collect_wave(collection, lo: int, hi: int, torch_threads: int, simulator_threads: int) -> list:
+def _collect_wave(collection, lo: int, hi: int) -> list:
+    from safegil_data.collection import collect
+
+    return collect(collection, start=lo, stop=hi)
+
+
+def _run_task(fn: Callable, args: tuple, torch_threads: int, simulator_threads: int):
     import torch
 
-    from safegil_data.collection import collect
     from safegil_data.worlds.mujoco_rollout import set_simulator_threads
 
-    # torch keeps the driver's thread count: a batch-1 matrix product (the last episode of a wave running alone)
-    # rounds differently with another count, and the dataset must not depend on the number of workers. The
-    # simulator's threads, which change no result, are the worker's share of the cores.
     torch.set_num_threads(torch_threads)
     set_simulator_threads(simulator_threads)
-    return collect(collection, start=lo, stop=hi)
+    return fn(*args)
+
+
+def map_on_cluster(cluster: ClusterConfig, fn: Callable, jobs: list[tuple],
+                   on_result: Callable[[int, object], None] | None = None) -> list:
+    """``[fn(*job) for job in jobs]`` as one Ray task per job, in job order. With ``on_result(i, result)`` each
+    result goes there as it is taken, in order, and is not kept (a collection's episodes go to the writer). ``fn``
+    must be importable by the workers (a module-level function)."""
+    with ray_cluster(cluster) as ray:
+        import torch
+
+        slots = max(1, int(ray.cluster_resources().get("CPU", 1)))
+        share = max(1, (os.cpu_count() or 1) // slots)
+        task = ray.remote(num_cpus=1, max_retries=TASK_RETRIES)(_run_task)
+        refs = [task.remote(fn, job, torch.get_num_threads(), share) for job in jobs]
+        results = []
+        for i in range(len(refs)):
+            result = ray.get(refs[i])
+            refs[i] = None  # frees the object store's copy
+            if on_result is None:
+                results.append(result)
+            else:
+                on_result(i, result)
+        return results
 
 
 def collect_on_cluster(collection, cluster: ClusterConfig, *, start: int, on_episode: Callable,
                        on_step: Callable[[int], None], on_finish: Callable[[str], None]) -> None:
     """Episodes start..E-1 as one Ray task per wave of ``batch_size``; results reach ``on_episode`` in order."""
-    with ray_cluster(cluster) as ray:
-        import torch
+    from safegil_data.collection import episode_waves
 
-        from safegil_data.collection import episode_waves
+    def take(_, episodes: list) -> None:
+        for episode in episodes:
+            on_step(episode.length)
+            on_finish(episode.termination)
+            on_episode(episode)
 
-        slots = max(1, int(ray.cluster_resources().get("CPU", 1)))
-        share = max(1, (os.cpu_count() or 1) // slots)
-        task = ray.remote(num_cpus=1, max_retries=TASK_RETRIES)(_collect_wave)
-        refs = [task.remote(collection, lo, hi, torch.get_num_threads(), share)
-                for lo, hi in episode_waves(collection, start)]
-        for ref in refs:  # in episode order, whatever order they finish in
-            for episode in ray.get(ref):
-                on_step(episode.length)
-                on_finish(episode.termination)
-                on_episode(episode)
+    map_on_cluster(cluster, _collect_wave, [(collection, lo, hi) for lo, hi in episode_waves(collection, start)],
+                   on_result=take)

@@ -1,5 +1,6 @@
 """Collection on a local Ray cluster: the same dataset as one process, even when a worker is killed mid-task."""
 
+import json
 import os
 import signal
 import subprocess
@@ -24,12 +25,12 @@ def _files(root: Path) -> dict[str, bytes]:
 
 
 def _wave_workers() -> list[int]:
-    """Pids of Ray workers running a collection wave (Ray titles the process after the task)."""
+    """Pids of Ray workers running a task (Ray titles the process after the task's function)."""
     pids = []
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit():
             try:
-                if (entry / "cmdline").read_bytes().startswith(b"ray::_collect_wave"):
+                if (entry / "cmdline").read_bytes().startswith(b"ray::_run_task"):
                     pids.append(int(entry.name))
             except OSError:
                 continue
@@ -64,3 +65,38 @@ def test_workers_are_refused_for_on_policy_methods(tmp_path):
     assert result.exit_code == 2 and "spread off-policy collections" in result.output
     result = runner.invoke(app, [*ARGS, "--workers", "-1", "--out", str(tmp_path / "n")])
     assert result.exit_code == 2 and "workers=-1 must be >= 0" in result.output
+
+
+def _without(value, keys=("seconds", "config", "cluster")):
+    """metrics.json without what differs between identical runs (wall times) and how it was run."""
+    if isinstance(value, dict):
+        return {k: _without(v, keys) for k, v in value.items() if k not in keys}
+    if isinstance(value, list):
+        return [_without(v, keys) for v in value]
+    return value
+
+
+def test_train_and_eval_on_two_workers_give_the_one_process_weights_and_metrics(tmp_path):
+    def invoke(*args):
+        result = runner.invoke(app, [str(a) for a in args])
+        assert result.exit_code == 0, result.output
+
+    invoke("collect", "--system", "unicycle", "--method", "none", "--episodes", "2", "--max-steps", "20", "--out",
+           tmp_path / "data", "--no-record")
+    train = ["train", "--dataset", tmp_path / "data", "--seeds", "0,1", "--steps", "30", "--batch-size", "32"]
+    invoke(*train, "--out", tmp_path / "one")
+    invoke(*train, "--workers", "2", "--out", tmp_path / "ray")
+    for seed in (0, 1):
+        one, ray = (_files(tmp_path / run / f"seed_{seed}") for run in ("one", "ray"))
+        assert one.keys() == ray.keys() and any(k.endswith("model.safetensors") for k in one)
+        for name in one:  # train_config.json names where its run ended up, the only difference
+            expected = one[name].replace(str(tmp_path / "one").encode(), str(tmp_path / "ray").encode())
+            assert ray[name] == expected, name
+        assert (tmp_path / "ray" / f"seed_{seed}" / "checkpoints" / "last").is_symlink()
+    scenes = ["--scenes", "2", "--scene-seed", "0", "--starts", "3", "--max-steps", "20", "--no-record"]
+    invoke("eval", "--policy", tmp_path / "one", "--system", "unicycle", *scenes, "--out", tmp_path / "e1")
+    invoke("eval", "--policy", tmp_path / "one", "--system", "unicycle", *scenes, "--workers", "2",
+           "--out", tmp_path / "e2")
+    first, second = (json.loads((tmp_path / e / "metrics.json").read_text()) for e in ("e1", "e2"))
+    assert first["n_checkpoints"] == 2 and len(first["per_start"]) == 6
+    assert _without(first) == _without(second)
