@@ -120,7 +120,7 @@ def run(config: CollectConfig) -> Path:
                     if config.cluster.enabled:
                         summary["cluster"] = config.cluster.to_dict()  # not in config.json: it shapes no file
                         collect_on_cluster(config.collection, config.cluster, start=len(done), on_episode=on_episode,
-                                           on_step=counts.step, on_finish=counts.finish)
+                                           on_step=counts.step, on_finish=counts.finish, on_workers=counts.alive)
                     else:
                         collect(config.collection, on_episode=on_episode, on_step=counts.step,
                                 on_finish=counts.finish, start=len(done))

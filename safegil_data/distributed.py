@@ -71,11 +71,18 @@ def _run_task(fn: Callable, args: tuple, torch_threads: int, simulator_threads: 
     return fn(*args)
 
 
+def alive_worker_slots(ray) -> int:
+    """CPU slots of the cluster's live nodes: what a lost node takes away (a killed worker process is replaced)."""
+    return int(sum(node["Resources"].get("CPU", 0) for node in ray.nodes() if node.get("Alive")))
+
+
 def map_on_cluster(cluster: ClusterConfig, fn: Callable, jobs: list[tuple],
-                   on_result: Callable[[int, object], None] | None = None) -> list:
+                   on_result: Callable[[int, object], None] | None = None,
+                   on_workers: Callable[[int], None] | None = None) -> list:
     """``[fn(*job) for job in jobs]`` as one Ray task per job, in job order. With ``on_result(i, result)`` each
     result goes there as it is taken, in order, and is not kept (a collection's episodes go to the writer). ``fn``
-    must be importable by the workers (a module-level function)."""
+    must be importable by the workers (a module-level function). ``on_workers(slots)`` hears the live worker
+    slots about once a second while results are awaited."""
     with ray_cluster(cluster) as ray:
         import torch
 
@@ -85,6 +92,10 @@ def map_on_cluster(cluster: ClusterConfig, fn: Callable, jobs: list[tuple],
         refs = [task.remote(fn, job, torch.get_num_threads(), share) for job in jobs]
         results = []
         for i in range(len(refs)):
+            while on_workers is not None:
+                on_workers(alive_worker_slots(ray))
+                if ray.wait([refs[i]], timeout=1.0)[0]:
+                    break
             result = ray.get(refs[i])
             refs[i] = None  # frees the object store's copy
             if on_result is None:
@@ -95,7 +106,8 @@ def map_on_cluster(cluster: ClusterConfig, fn: Callable, jobs: list[tuple],
 
 
 def collect_on_cluster(collection, cluster: ClusterConfig, *, start: int, on_episode: Callable,
-                       on_step: Callable[[int], None], on_finish: Callable[[str], None]) -> None:
+                       on_step: Callable[[int], None], on_finish: Callable[[str], None],
+                       on_workers: Callable[[int], None] | None = None) -> None:
     """Episodes start..E-1 as one Ray task per wave of ``batch_size``; results reach ``on_episode`` in order."""
     from safegil_data.collection import episode_waves
 
@@ -106,4 +118,4 @@ def collect_on_cluster(collection, cluster: ClusterConfig, *, start: int, on_epi
             on_episode(episode)
 
     map_on_cluster(cluster, _collect_wave, [(collection, lo, hi) for lo, hi in episode_waves(collection, start)],
-                   on_result=take)
+                   on_result=take, on_workers=on_workers)

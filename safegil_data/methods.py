@@ -1,7 +1,8 @@
 """Methods by name: what each is called in reports and cards, and how it collects (an injector, or rounds).
 
 Injectors (``safegil_data.injectors``), on-policy methods (``safegil_data.dagger``, ``safegil_data.dart``) and
-training methods (``safegil_data.gail``) register here when their modules load; nothing else lists method names. ``expert`` is the reference row of every evaluation.
+training methods (``safegil_data.gail``) register here when their modules load; nothing else lists method names.
+``expert`` is the reference row of every evaluation.
 """
 
 from __future__ import annotations

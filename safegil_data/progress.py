@@ -44,10 +44,15 @@ class _Counts:
         self.frames = 0
         self.episodes = 0
         self.collisions = 0
+        self.workers = ""  # ", N workers alive" on a Ray cluster
         self._update = update
 
     def step(self, frames: int) -> None:
         self.frames += frames
+        self._update(self)
+
+    def alive(self, workers: int) -> None:
+        self.workers = f", {workers} workers alive"
         self._update(self)
 
     def finish(self, termination: str) -> None:
@@ -58,15 +63,16 @@ class _Counts:
 
 @contextlib.contextmanager
 def collection_progress(description: str, episodes: int) -> Iterator[_Counts]:
-    """A bar over episodes that also shows frames and collisions so far."""
+    """A bar over episodes that also shows frames and collisions so far (and live workers on a Ray cluster)."""
     if os.environ.get("SAFEGIL_QUIET") == "1":
         yield _Counts(lambda counts: None)
         return
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     columns = [TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("episodes"),
-               TextColumn("{task.fields[frames]:,} frames, {task.fields[collisions]} collisions"),
+               TextColumn("{task.fields[frames]:,} frames, {task.fields[collisions]} collisions{task.fields[workers]}"),
                TimeElapsedColumn()]
     with Progress(*columns, console=_stderr()) as progress:
-        task = progress.add_task(description, total=episodes, frames=0, collisions=0)
-        yield _Counts(lambda c: progress.update(task, completed=c.episodes, frames=c.frames, collisions=c.collisions))
+        task = progress.add_task(description, total=episodes, frames=0, collisions=0, workers="")
+        yield _Counts(lambda c: progress.update(task, completed=c.episodes, frames=c.frames, collisions=c.collisions,
+                                                workers=c.workers))

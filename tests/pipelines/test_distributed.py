@@ -100,3 +100,19 @@ def test_train_and_eval_on_two_workers_give_the_one_process_weights_and_metrics(
     first, second = (json.loads((tmp_path / e / "metrics.json").read_text()) for e in ("e1", "e2"))
     assert first["n_checkpoints"] == 2 and len(first["per_start"]) == 6
     assert _without(first) == _without(second)
+
+
+def test_the_progress_counts_the_worker_slots_of_live_nodes_only():
+    from safegil_data.distributed import alive_worker_slots
+    from safegil_data.progress import _Counts
+
+    class Cluster:  # ray.nodes() as Ray reports them: one node lost, one without CPUs
+        @staticmethod
+        def nodes():
+            return [{"Alive": True, "Resources": {"CPU": 2.0}}, {"Alive": False, "Resources": {"CPU": 8.0}},
+                    {"Alive": True, "Resources": {"GPU": 1.0}}, {"Alive": True, "Resources": {"CPU": 4.0}}]
+
+    seen = []
+    counts = _Counts(lambda c: seen.append(c.workers))
+    counts.alive(alive_worker_slots(Cluster))
+    assert seen == [", 6 workers alive"]
