@@ -10,8 +10,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import dijkstra
 
 from safegil_data.scenes import Scene
 
@@ -40,6 +38,9 @@ def cost_to_go(scene: Scene, grid: GridSpec, goal_mask_fn, *, inflate_m: float,
 
     ``goal_mask_fn(x, y) -> bool array`` marks the goal cells (a disc or a finish line).
     """
+    from scipy.sparse import coo_matrix  # here, not at the top: slow to import, and a bad input must fail fast
+    from scipy.sparse.csgraph import dijkstra
+
     xs, ys = grid.centers()
     clearance = np.full(xs.shape, np.inf)
     for o in scene.obstacles:

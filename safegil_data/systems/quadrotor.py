@@ -7,12 +7,16 @@ import math
 import numpy as np
 import torch
 
+from safegil_data.errors import SafegilError
 from safegil_data.mppi import MPPIConfig
 from safegil_data.navigation import GridSpec, sample_field
 from safegil_data.registry import register_system
 from safegil_data.scenes import Obstacle, Scene, SceneBatch, cylinder_margin
 from safegil_data.systems.planar import exclusive_cumsum, min_cylinder_margin, ray_ranges
 from safegil_data.systems.task import ExpertConfig, Preset, TaskSystem
+
+START_CLEARANCE_M = 0.3  # a start needs the first meter ahead this clear: at 1 m/s the quadrotor needs ~0.3 m to stop
+START_GRID = np.linspace(0.5, 4.5, 4001)  # start heights (m, 1 mm apart) checked for a scene's clear start
 
 GRAVITY_M_S2 = 9.81
 TILT_MAX_RAD = 0.1745  # 10 degrees
@@ -96,30 +100,47 @@ class PlanarQuadrotor(TaskSystem):
                 + self.collision_penalty * (worst <= 0))  # (B, N)
 
     def sample_scene(self, rng: np.random.Generator) -> Scene:
-        count = int(rng.integers(1, 11))
-        centers = rng.uniform(0.5, 4.5, size=(count, 2))
-        radii = rng.uniform(0.1, 0.8, size=count)
-        obstacles = tuple(Obstacle(float(x), float(y), float(r)) for (x, y), r in zip(centers, radii, strict=True))
-        return Scene(obstacles, bounds=((-0.5, 5.5), (0.0, 5.0)), goal=(MARK_X_M, 2.5), name="quadrotor_random")
+        """1 to 10 cylinders; a scene whose cylinders wall off every start (no clear line px = 0) is drawn again
+        (a draw that never happens for most seeds, which therefore give the same scenes as without the check)."""
+        while True:
+            count = int(rng.integers(1, 11))
+            centers = rng.uniform(0.5, 4.5, size=(count, 2))
+            radii = rng.uniform(0.1, 0.8, size=count)
+            obstacles = tuple(Obstacle(float(x), float(y), float(r))
+                              for (x, y), r in zip(centers, radii, strict=True))
+            scene = Scene(obstacles, bounds=((-0.5, 5.5), (0.0, 5.0)), goal=(MARK_X_M, 2.5), name="quadrotor_random")
+            if self._start_clearance(scene, START_GRID).max() > START_CLEARANCE_M:
+                return scene
+
+    @staticmethod
+    def _start_clearance(scene: Scene, y: np.ndarray) -> np.ndarray:
+        """(len(y),) clearance of the first meter of the line px = 0 from each start height ``y``."""
+        obstacles = scene.obstacle_array().numpy()
+        if not len(obstacles):
+            return np.full(len(y), np.inf)
+        ahead = np.array([0.0, 0.5, 1.0])[:, None, None]  # (3, 1, 1) points on the first meter of the line
+        clear = np.hypot(obstacles[None, None, :, 0] - ahead, obstacles[None, None, :, 1] - y[None, :, None])
+        return (clear - obstacles[None, None, :, 2]).min(axis=(0, 2))
 
     def sample_start(self, rng: np.random.Generator, scene: Scene) -> np.ndarray:
         """px = 0, vx = 1 m/s, py uniform in [0.5, 4.5] m, redrawn until the first meter ahead is 0.3 m clear.
 
-        Flying at 1 m/s the quadrotor needs about 0.3 m to stop, so a start closer than that to a cylinder ahead
-        is already lost whatever the expert does.
+        Flying at 1 m/s the quadrotor needs about START_CLEARANCE_M to stop, so a start closer than that to a
+        cylinder ahead is already lost whatever the expert does.
         """
         if scene.start is not None:
             x = np.zeros(self.nx, np.float32)
             x[: len(scene.start)] = scene.start[: self.nx]
             return x
-        obstacles = scene.obstacle_array().numpy()
         for _ in range(1000):
             y = rng.uniform(0.5, 4.5)
-            ahead = np.array([0.0, 0.5, 1.0])[:, None]  # (3, 1) points on the first meter of the line
-            clear = np.hypot(obstacles[None, :, 0] - ahead, obstacles[None, :, 1] - y) - obstacles[None, :, 2]
-            if not clear.size or clear.min() > 0.3:
+            if self._start_clearance(scene, np.array([y]))[0] > START_CLEARANCE_M:
                 return np.array([0.0, y, self.start_speed_m_s, 0.0], np.float32)
-        raise RuntimeError("no clear start on the line px = 0")  # pragma: no cover - needs a wall of cylinders
+        clearance = self._start_clearance(scene, START_GRID)  # a narrow gap that 1,000 draws missed
+        if clearance.max() <= START_CLEARANCE_M:
+            raise SafegilError(f"scene {scene.name!r} has no start on the line px = 0 with the first meter "
+                               f"{START_CLEARANCE_M} m clear of its cylinders")
+        return np.array([0.0, START_GRID[clearance.argmax()], self.start_speed_m_s, 0.0], np.float32)
 
     def sample_state(self, rng: np.random.Generator, scene: Scene) -> np.ndarray:
         """Position uniform over px in [0, 4.5] m and the arena's py; speed U(0, 1.5) m/s within 60 degrees of +x."""
