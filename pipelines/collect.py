@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import inspect
 import json
 import shlex
 import time
@@ -15,7 +14,7 @@ from typing import Annotated
 import torch
 import typer
 
-from pipelines._cli import int_list, one_line_errors
+from pipelines._cli import check_replay_alone, int_list, one_line_errors
 from safegil_data.card import write_card
 from safegil_data.collection import CollectionConfig, Episode, collect, method_names
 from safegil_data.dagger import DaggerConfig
@@ -264,12 +263,7 @@ def collect_command(
 ) -> None:
     """Collect demonstrations (paper Algorithm 1) into a LeRobot dataset: the expert's label is `action`."""
     if config is not None:
-        arguments = locals()  # every parameter, before anything else is bound
-        parameters = inspect.signature(collect_command).parameters
-        given = [f"--{name.replace('_', '-')}" for name, parameter in parameters.items()
-                 if name not in REPLAY_OPTIONS and arguments[name] != parameter.default]
-        if given:
-            raise SafegilError(f"--config replays every setting; drop {', '.join(given)}")
+        check_replay_alone(collect_command, locals(), REPLAY_OPTIONS)
         path = run(replayed(config, out, record=record, overwrite=overwrite, resume=resume,
                             cluster=ClusterConfig(workers=workers, address=ray_address)))
         _echo_summary(path)

@@ -13,7 +13,7 @@ import numpy as np
 import torch
 import typer
 
-from pipelines._cli import one_line_errors
+from pipelines._cli import check_replay_alone, one_line_errors, recorded_config
 from safegil_data.distributed import ClusterConfig
 from safegil_data.errors import SafegilError, check_device
 from safegil_data.evaluation import (
@@ -34,6 +34,7 @@ from safegil_data.suites import suite_cases
 from safegil_data.systems.task import TaskSystem
 
 DYNAMICS = ("model", "mujoco")
+REPLAY_OPTIONS = {"out", "config", "record", "overwrite", "workers", "ray_address"}  # beside --config
 
 
 @dataclass(frozen=True)
@@ -59,8 +60,11 @@ class EvalConfig:
     cluster: ClusterConfig = ClusterConfig()  # --workers / --ray-address: one Ray task per (checkpoint, scene)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "scenes", tuple(Path(p) for p in self.scenes))
-        object.__setattr__(self, "tracks", tuple(Path(p) for p in self.tracks))
+        # resolved: metrics.json records what was evaluated wherever it is read (and --config runs it again)
+        object.__setattr__(self, "scenes", tuple(Path(p).resolve() for p in self.scenes))
+        object.__setattr__(self, "tracks", tuple(Path(p).resolve() for p in self.tracks))
+        if self.policy is not None and self.policy != "expert":
+            object.__setattr__(self, "policy", str(Path(self.policy).resolve()))
         if self.starts < 1:
             raise SafegilError(f"starts={self.starts} must be >= 1")
         if self.suite < 0 or self.scene_seed < 0:
@@ -298,9 +302,14 @@ def _record(path: Path, cases: list[EvalCase], results: list, recording: str) ->
 
 @one_line_errors
 def eval_command(
-    policy: Annotated[str, typer.Option(help="Checkpoint (pretrained_model dir or `safegil train` output) or expert.")],
-    system: Annotated[str, typer.Option(help=f"System: {', '.join(system_names(tasks_only=True))}.")],
     out: Annotated[Path, typer.Option("--out", help="Output directory (metrics.json, rollouts.png, eval.rrd).")],
+    policy: Annotated[str | None, typer.Option(help="Checkpoint (pretrained_model dir or `safegil train` output) "
+                                                    "or expert.", show_default=False)] = None,
+    system: Annotated[str | None, typer.Option(help=f"System: {', '.join(system_names(tasks_only=True))}.",
+                                               show_default=False)] = None,
+    config: Annotated[Path | None, typer.Option(help="Run again the evaluation a metrics.json (or the directory "
+                                                     "holding it) records: the same metrics.",
+                                                show_default=False)] = None,
     scene: Annotated[list[Path] | None, typer.Option(help="Test scene JSON (repeatable); default: the shipped "
                                                           "test scene.")] = None,
     scenes: Annotated[int, typer.Option("--scenes", help="Also N unseen scenes from the training distribution "
@@ -327,12 +336,29 @@ def eval_command(
     overwrite: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
 ) -> None:
     """Closed-loop rollouts from N starts per scene: success, collision and timeout rates, margins, distance."""
+    cluster = ClusterConfig(workers=workers, address=ray_address)
+    if config is not None:
+        check_replay_alone(eval_command, locals(), REPLAY_OPTIONS)
+        recorded = {**recorded_config(config, "metrics.json", "eval"), "out_dir": out, "record": record,
+                    "overwrite": overwrite, "cluster": cluster}
+        try:
+            path = run(EvalConfig(**recorded))
+        except TypeError as err:
+            raise SafegilError(f"the recorded evaluation does not match this version's settings ({err})") from None
+        _echo_summary(path)
+        return
+    missing = [flag for flag, value in (("--policy", policy), ("--system", system)) if value is None]
+    if missing:
+        raise SafegilError(f"give {', '.join(missing)} (or --config FILE to run a recorded evaluation again)")
     path = run(EvalConfig(policy=policy, system=system, out_dir=out, scenes=tuple(scene or ()), suite=scenes,
                           scene_seed=scene_seed, tracks=tuple(track or ()), laps=laps, starts=starts,
                           max_steps=max_steps, dynamics=dynamics, safety_filter=safety_filter,
                           filter_horizon=filter_horizon, filter_every=filter_every, seed=seed, device=device,
-                          record=record, overwrite=overwrite,
-                          cluster=ClusterConfig(workers=workers, address=ray_address)))
+                          record=record, overwrite=overwrite, cluster=cluster))
+    _echo_summary(path)
+
+
+def _echo_summary(path: Path) -> None:
     m = json.loads((path / "metrics.json").read_text())
     extra = f", filter overrides {m['safety_filter_override_rate']:.1%}" if "safety_filter_override_rate" in m else ""
     typer.echo(f"{m['policy']} on {m['system']}, {m['evaluation']} ({m['n_checkpoints']} checkpoint(s), "

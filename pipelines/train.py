@@ -12,7 +12,7 @@ from typing import Annotated
 
 import typer
 
-from pipelines._cli import int_list, one_line_errors
+from pipelines._cli import check_replay_alone, int_list, one_line_errors, recorded_config
 from safegil_data.dataset_files import check_dataset, safegil_config
 from safegil_data.distributed import ClusterConfig
 from safegil_data.errors import SafegilError, check_device
@@ -22,6 +22,7 @@ from safegil_data.outputs import check_not_overlapping, staged_output, to_jsonab
 from safegil_data.provenance import PROVENANCE, data_provenance
 
 CHECKPOINT = Path("checkpoints") / "last" / "pretrained_model"
+REPLAY_OPTIONS = {"out", "config", "overwrite", "workers", "ray_address"}  # beside --config: they shape no weight
 
 
 @dataclass(frozen=True)
@@ -72,6 +73,23 @@ class TrainConfig:
         if self.method not in TRAINERS:
             raise SafegilError(f"method={self.method!r} must be one of {', '.join(TRAINERS)}")
         object.__setattr__(self, "device", check_device(self.device))  # the resolved name is recorded
+
+
+def from_recorded(recorded: dict, **options) -> TrainConfig:
+    """The TrainConfig a ``train.json`` records, with ``options`` (out_dir, overwrite, cluster) in place of its
+    own: the same seeds, steps and data, so the same weights."""
+    fields = {**recorded, **options}
+    try:
+        fields["seeds"] = tuple(fields["seeds"])
+        fields["hidden_dims"] = tuple(fields["hidden_dims"])
+        gail = dict(fields.get("gail") or {})
+        for key in ("discriminator_hidden", "critic_hidden"):
+            if key in gail:
+                gail[key] = tuple(gail[key])
+        fields["gail"] = GailConfig(**gail)
+        return TrainConfig(**fields)
+    except (KeyError, TypeError) as err:
+        raise SafegilError(f"the recorded training does not match this version's settings ({err})") from None
 
 
 def dataset_identity(dataset: Path) -> tuple[str, str]:
@@ -252,8 +270,12 @@ def checkpoints(train_dir: Path) -> list[Path]:
 
 @one_line_errors
 def train_command(
-    dataset: Annotated[Path, typer.Option(help="Dataset made by `safegil collect`.")],
     out: Annotated[Path, typer.Option("--out", help="Output directory: seed_<s>/ lerobot runs and train.json.")],
+    dataset: Annotated[Path | None, typer.Option(help="Dataset made by `safegil collect`.", show_default=False)
+                       ] = None,
+    config: Annotated[Path | None, typer.Option(help="Run again the training a train.json (or the directory "
+                                                     "holding it) records: the same weights.",
+                                                show_default=False)] = None,
     seed: Annotated[int, typer.Option(help="Training seed.")] = 0,
     seeds: Annotated[str | None, typer.Option(help="Comma-separated seeds (overrides --seed), e.g. 0,1,2.")] = None,
     steps: Annotated[int, typer.Option(help="Optimizer steps (behavior cloning).")] = 3000,
@@ -281,8 +303,20 @@ def train_command(
                            ] = None,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
 ) -> None:
-    """Train the MLP policy from a dataset: behavior cloning of the expert's labels with lerobot's training loop
-    (the safegil_mlp plugin), or GAIL (--method gail)."""
+    """The MLP policy from a dataset: behavior cloning with lerobot's training loop, or GAIL (--method gail).
+
+    Behavior cloning fits the expert's labels through lerobot's own loop (the safegil_mlp plugin); GAIL trains the
+    same network by PPO on a discriminator's reward in the system's world."""
+    cluster = ClusterConfig(workers=workers, address=ray_address)
+    if config is not None:
+        check_replay_alone(train_command, locals(), REPLAY_OPTIONS)
+        path = run(from_recorded(recorded_config(config, "train.json", "train"), out_dir=out, overwrite=overwrite,
+                                 cluster=cluster))
+        for ckpt in checkpoints(path):
+            typer.echo(f"checkpoint: {ckpt}")
+        return
+    if dataset is None:
+        raise SafegilError("give --dataset (or --config FILE to run a recorded training again)")
     seed_list = int_list("--seeds", seeds) if seeds else (seed,)
     dims = int_list("--hidden", hidden)
     gail_flags = {"num_envs": gail_envs, "env_steps": env_steps, "bc_steps": gail_bc_steps}
@@ -293,6 +327,6 @@ def train_command(
     path = run(TrainConfig(dataset=dataset, out_dir=out, seeds=seed_list, steps=steps, batch_size=batch_size,
                            lr=lr, hidden_dims=dims, activation=activation, device=device, num_workers=num_workers,
                            fast_data=fast_data, episodes=episodes, method=method, overwrite=overwrite,
-                           gail=GailConfig(**given), cluster=ClusterConfig(workers=workers, address=ray_address)))
+                           gail=GailConfig(**given), cluster=cluster))
     for ckpt in checkpoints(path):
         typer.echo(f"checkpoint: {ckpt}")

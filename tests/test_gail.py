@@ -77,8 +77,7 @@ def test_the_same_seed_trains_the_same_weights_bit_for_bit(demonstrations):
     first, a = _run(demonstrations, 3, config)
     second, b = _run(demonstrations, 3, config)
     other, _ = _run(demonstrations, 4, config)
-    for p, q, r in zip(first.state_dict().values(), second.state_dict().values(), other.state_dict().values(),
-                       strict=True):
+    for p, q in zip(first.state_dict().values(), second.state_dict().values(), strict=True):
         assert torch.equal(p, q)
     assert not all(torch.equal(p, r) for p, r in zip(first.state_dict().values(), other.state_dict().values(),
                                                      strict=True))

@@ -138,3 +138,31 @@ def test_train_rejects_a_directory_that_is_no_dataset(tmp_path):
     (tmp_path / "plain").mkdir()
     result = invoke("train", "--dataset", tmp_path / "plain", "--out", tmp_path / "t")
     assert result.exit_code == 2 and "is not a LeRobot dataset" in result.output
+
+
+def _without_timing(value):
+    if isinstance(value, dict):
+        return {k: _without_timing(v) for k, v in value.items() if k not in ("seconds", "config")}
+    if isinstance(value, list):
+        return [_without_timing(v) for v in value]
+    return value
+
+
+def test_train_and_eval_run_again_from_their_recorded_configs(trained, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # elsewhere than where they ran: the recorded paths are resolved
+    result = invoke("train", "--config", trained / "train" / "train.json", "--out", "again")
+    assert result.exit_code == 0, result.output
+    for seed in (0, 1):
+        weights = [(root / f"seed_{seed}" / "checkpoints" / "last" / "pretrained_model" / "model.safetensors")
+                   .read_bytes() for root in (trained / "train", tmp_path / "again")]
+        assert weights[0] == weights[1]
+    result = invoke("eval", "--policy", trained / "train", "--system", "quadrotor", "--starts", "3", "--max-steps",
+                    "40", "--no-record", "--out", "eval")
+    assert result.exit_code == 0, result.output
+    result = invoke("eval", "--config", "eval", "--out", "eval_again", "--no-record")
+    assert result.exit_code == 0, result.output
+    first, again = (json.loads((tmp_path / run / "metrics.json").read_text()) for run in ("eval", "eval_again"))
+    assert _without_timing(first) == _without_timing(again) and again["n_episodes"] == 3
+    for stage, source in (("train", trained / "train"), ("eval", tmp_path / "eval")):
+        refused = invoke(stage, "--config", source, "--seed", "3", "--out", "x")
+        assert refused.exit_code == 2 and "--config replays every setting; drop --seed" in refused.output
