@@ -150,11 +150,12 @@ def train_gail_one(config: TrainConfig, seed: int, output_dir: Path) -> Path:
     import policies  # noqa: F401  (registers the plugin)
     from safegil_data.gail.trainer import train_gail
     from safegil_data.progress import progress_bar
-    from safegil_data.registry import make_system
+    from safegil_data.registry import make_track_aware_system
     from safegil_data.training import InMemoryFrames
 
     repo_id, system_name = dataset_identity(config.dataset)
-    system = make_system(system_name)
+    track = safegil_config(config.dataset).get("config", {}).get("track")  # a track-bound system's: the data's own
+    system = make_track_aware_system(system_name, track=track)
     episodes = None if config.episodes is None else list(range(config.episodes))
     cfg = TrainPipelineConfig(dataset=DatasetConfig(repo_id=repo_id, root=str(config.dataset), episodes=episodes),
                               policy=_policy_config(config, system_name), output_dir=output_dir,
