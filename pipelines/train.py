@@ -146,6 +146,7 @@ def train_gail_one(config: TrainConfig, seed: int, output_dir: Path) -> Path:
     from lerobot.configs.train import TrainPipelineConfig
     from lerobot.datasets import LeRobotDataset
     from lerobot.policies import make_policy, make_pre_post_processors
+    from lerobot.utils.random_utils import set_seed
 
     import policies  # noqa: F401  (registers the plugin)
     from safegil_data.gail.trainer import train_gail
@@ -162,6 +163,7 @@ def train_gail_one(config: TrainConfig, seed: int, output_dir: Path) -> Path:
                               steps=config.gail.iterations, batch_size=config.gail.minibatch, seed=seed)
     cfg.validate()
     dataset = LeRobotDataset(repo_id, root=config.dataset, episodes=episodes)
+    set_seed(seed)  # the policy's initial weights come from the seed, as in lerobot's own train()
     policy = make_policy(cfg.policy, ds_meta=dataset.meta)
     pre, post = make_pre_post_processors(cfg.policy, dataset_stats=dataset.meta.stats)
     frames = InMemoryFrames(dataset).columns

@@ -94,9 +94,12 @@ def test_train_gail_writes_a_checkpoint_that_eval_report_and_lerobot_eval_accept
 
     invoke("collect", "--system", "unicycle", "--method", "none", "--episodes", "3", "--out", tmp_path / "data",
            "--no-record")
-    invoke("train", "--dataset", tmp_path / "data", "--method", "gail", "--env-steps", 1024, "--gail-envs", 16,
-           "--gail-bc-steps", 50, "--out", tmp_path / "gail")
+    for run in ("gail", "again"):  # the same seed from the command line: the same weights (initial ones included)
+        invoke("train", "--dataset", tmp_path / "data", "--method", "gail", "--env-steps", 1024, "--gail-envs", 16,
+               "--out", tmp_path / run)
     ckpt = tmp_path / "gail" / "seed_0" / "checkpoints" / "last" / "pretrained_model"
+    again = tmp_path / "again" / "seed_0" / "checkpoints" / "last" / "pretrained_model"
+    assert (ckpt / "model.safetensors").read_bytes() == (again / "model.safetensors").read_bytes()
     provenance = json.loads((ckpt / "safegil_provenance.json").read_text())
     assert (provenance["method"], provenance["data_method"], provenance["demonstrations"]) == ("gail", "none", 3)
     assert json.loads((tmp_path / "gail" / "seed_0" / "gail.json").read_text())["env_steps"] == 1024
