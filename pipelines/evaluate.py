@@ -342,10 +342,10 @@ def eval_command(
         recorded = {**recorded_config(config, "metrics.json", "eval"), "out_dir": out, "record": record,
                     "overwrite": overwrite, "cluster": cluster}
         try:
-            path = run(EvalConfig(**recorded))
+            replay = EvalConfig(**recorded)
         except TypeError as err:
             raise SafegilError(f"the recorded evaluation does not match this version's settings ({err})") from None
-        _echo_summary(path)
+        _echo_summary(run(replay))
         return
     missing = [flag for flag, value in (("--policy", policy), ("--system", system)) if value is None]
     if missing:

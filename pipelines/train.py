@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated
@@ -73,6 +74,9 @@ class TrainConfig:
         if self.method not in TRAINERS:
             raise SafegilError(f"method={self.method!r} must be one of {', '.join(TRAINERS)}")
         object.__setattr__(self, "device", check_device(self.device))  # the resolved name is recorded
+        if TRAINERS[self.method].cpu_only and self.device != "cpu":
+            raise SafegilError(f"--method {self.method} trains on the CPU (its world runs there); device "
+                               f"{self.device!r} is not supported, pass --device cpu")
 
 
 def from_recorded(recorded: dict, **options) -> TrainConfig:
@@ -187,7 +191,16 @@ def train_gail_one(config: TrainConfig, seed: int, output_dir: Path) -> Path:
     return output_dir / CHECKPOINT
 
 
-TRAINERS = {"bc": train_one, "gail": train_gail_one}  # --method: how a seed's policy is trained from the data
+@dataclass(frozen=True)
+class Trainer:
+    """How ``--method`` trains a seed's policy from the data."""
+
+    train: Callable[[TrainConfig, int, Path], Path]
+    gail_settings: bool = False  # takes --env-steps, --gail-envs, --gail-bc-steps
+    cpu_only: bool = False  # its world and losses run on the CPU
+
+
+TRAINERS = {"bc": Trainer(train_one), "gail": Trainer(train_gail_one, gail_settings=True, cpu_only=True)}
 
 
 def trained_files(config: TrainConfig, seed: int) -> tuple[dict[str, bytes | str], float]:
@@ -198,7 +211,7 @@ def trained_files(config: TrainConfig, seed: int) -> tuple[dict[str, bytes | str
     with tempfile.TemporaryDirectory(prefix="safegil-train-") as scratch:
         out = Path(scratch) / f"seed_{seed}"
         start = time.perf_counter()
-        TRAINERS[config.method](config, seed, out)
+        TRAINERS[config.method].train(config, seed, out)
         seconds = time.perf_counter() - start
         files: dict[str, bytes | str] = {}
         for folder, dirs, names in os.walk(out):  # does not descend into symlinked directories (checkpoints/last)
@@ -247,7 +260,7 @@ def run(config: TrainConfig) -> Path:
         else:
             for seed in config.seeds:
                 start = time.perf_counter()
-                TRAINERS[config.method](config, seed, stage / f"seed_{seed}")
+                TRAINERS[config.method].train(config, seed, stage / f"seed_{seed}")
                 timings[f"seed_{seed}"] = time.perf_counter() - start
         for seed in config.seeds:
             _record_final_place(stage / f"seed_{seed}", config.out_dir.resolve() / f"seed_{seed}")
@@ -324,7 +337,7 @@ def train_command(
     dims = int_list("--hidden", hidden)
     gail_flags = {"num_envs": gail_envs, "env_steps": env_steps, "bc_steps": gail_bc_steps}
     given = {key: value for key, value in gail_flags.items() if value is not None}
-    if given and method != "gail":
+    if given and method in TRAINERS and not TRAINERS[method].gail_settings:
         raise SafegilError(f"--env-steps, --gail-envs and --gail-bc-steps set GAIL's training; --method {method} "
                            "takes none of them")
     path = run(TrainConfig(dataset=dataset, out_dir=out, seeds=seed_list, steps=steps, batch_size=batch_size,

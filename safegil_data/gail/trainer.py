@@ -136,7 +136,7 @@ class GailResult:
     env_steps: int
     seconds: float
     reward_before: float  # the initial policy's rollouts, judged by a fresh discriminator (``_judge``)
-    reward_after: float  # the trained policy's, judged alike (same scenes, starts and noise stream)
+    reward_after: float  # the trained policy's, judged alike (the same random streams for scenes, starts, noise)
     optimizer: torch.optim.Optimizer = field(repr=False)  # the policy's and critic's (saved with the checkpoint)
 
 

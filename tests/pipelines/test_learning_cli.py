@@ -149,16 +149,18 @@ def _without_timing(value):
 
 
 def test_train_and_eval_run_again_from_their_recorded_configs(trained, tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)  # elsewhere than where they ran: the recorded paths are resolved
+    monkeypatch.chdir(tmp_path)  # another directory than the one they ran in
     result = invoke("train", "--config", trained / "train" / "train.json", "--out", "again")
     assert result.exit_code == 0, result.output
     for seed in (0, 1):
         weights = [(root / f"seed_{seed}" / "checkpoints" / "last" / "pretrained_model" / "model.safetensors")
                    .read_bytes() for root in (trained / "train", tmp_path / "again")]
         assert weights[0] == weights[1]
-    result = invoke("eval", "--policy", trained / "train", "--system", "quadrotor", "--starts", "3", "--max-steps",
-                    "40", "--no-record", "--out", "eval")
+    monkeypatch.chdir(trained)  # the first evaluation names its checkpoint relative to where it runs
+    result = invoke("eval", "--policy", "train", "--system", "quadrotor", "--starts", "3", "--max-steps", "40",
+                    "--no-record", "--out", tmp_path / "eval")
     assert result.exit_code == 0, result.output
+    monkeypatch.chdir(tmp_path)  # and is run again from elsewhere
     result = invoke("eval", "--config", "eval", "--out", "eval_again", "--no-record")
     assert result.exit_code == 0, result.output
     first, again = (json.loads((tmp_path / run / "metrics.json").read_text()) for run in ("eval", "eval_again"))
