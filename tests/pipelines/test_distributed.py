@@ -116,3 +116,24 @@ def test_the_progress_counts_the_worker_slots_of_live_nodes_only():
     counts = _Counts(lambda c: seen.append(c.workers))
     counts.alive(alive_worker_slots(Cluster))
     assert seen == [", 6 workers alive"]
+
+
+def test_gail_on_two_workers_trains_the_one_process_weights(tmp_path):
+    def invoke(*args):
+        result = runner.invoke(app, [str(a) for a in args])
+        assert result.exit_code == 0, result.output
+
+    invoke("collect", "--system", "unicycle", "--method", "none", "--episodes", "2", "--max-steps", "20", "--out",
+           tmp_path / "data", "--no-record")
+    train = ["train", "--dataset", tmp_path / "data", "--method", "gail", "--seeds", "0,1", "--env-steps", "512",
+             "--gail-envs", "8"]
+    invoke(*train, "--out", tmp_path / "one")
+    invoke(*train, "--workers", "2", "--out", tmp_path / "ray")
+    for seed in (0, 1):
+        one, ray = (_files(tmp_path / run / f"seed_{seed}") for run in ("one", "ray"))
+        assert one.keys() == ray.keys()
+        for name in one:  # gail.json holds the wall time; train_config.json where its run ended up
+            if name == "gail.json":
+                assert _without(json.loads(one[name])) == _without(json.loads(ray[name]))
+            else:
+                assert ray[name] == one[name].replace(str(tmp_path / "one").encode(), str(tmp_path / "ray").encode())
