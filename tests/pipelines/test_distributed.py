@@ -76,27 +76,34 @@ def _without(value, keys=("seconds", "config", "cluster")):
     return value
 
 
-def test_train_and_eval_on_two_workers_give_the_one_process_weights_and_metrics(tmp_path):
-    def invoke(*args):
-        result = runner.invoke(app, [str(a) for a in args])
-        assert result.exit_code == 0, result.output
+def _invoke(*args) -> None:
+    result = runner.invoke(app, [str(a) for a in args])
+    assert result.exit_code == 0, result.output
 
-    invoke("collect", "--system", "unicycle", "--method", "none", "--episodes", "2", "--max-steps", "20", "--out",
-           tmp_path / "data", "--no-record")
-    train = ["train", "--dataset", tmp_path / "data", "--seeds", "0,1", "--steps", "30", "--batch-size", "32"]
-    invoke(*train, "--out", tmp_path / "one")
-    invoke(*train, "--workers", "2", "--out", tmp_path / "ray")
-    for seed in (0, 1):
-        one, ray = (_files(tmp_path / run / f"seed_{seed}") for run in ("one", "ray"))
+
+def _train_with_and_without_workers(tmp_path: Path, *flags) -> list[tuple[dict, dict]]:
+    """Seeds 0 and 1 trained on a tiny unicycle dataset in one process (tmp_path/one) and on 2 Ray workers
+    (tmp_path/ray): (one-process files, Ray files) per seed."""
+    _invoke("collect", "--system", "unicycle", "--method", "none", "--episodes", "2", "--max-steps", "20", "--out",
+            tmp_path / "data", "--no-record")
+    train = ["train", "--dataset", tmp_path / "data", "--seeds", "0,1", *flags]
+    _invoke(*train, "--out", tmp_path / "one")
+    _invoke(*train, "--workers", "2", "--out", tmp_path / "ray")
+    return [tuple(_files(tmp_path / run / f"seed_{seed}") for run in ("one", "ray")) for seed in (0, 1)]
+
+
+def test_train_and_eval_on_two_workers_give_the_one_process_weights_and_metrics(tmp_path):
+    runs = _train_with_and_without_workers(tmp_path, "--steps", "30", "--batch-size", "32")
+    for seed, (one, ray) in enumerate(runs):
         assert one.keys() == ray.keys() and any(k.endswith("model.safetensors") for k in one)
         for name in one:  # train_config.json names where its run ended up, the only difference
             expected = one[name].replace(str(tmp_path / "one").encode(), str(tmp_path / "ray").encode())
             assert ray[name] == expected, name
         assert (tmp_path / "ray" / f"seed_{seed}" / "checkpoints" / "last").is_symlink()
     scenes = ["--scenes", "2", "--scene-seed", "0", "--starts", "3", "--max-steps", "20", "--no-record"]
-    invoke("eval", "--policy", tmp_path / "one", "--system", "unicycle", *scenes, "--out", tmp_path / "e1")
-    invoke("eval", "--policy", tmp_path / "one", "--system", "unicycle", *scenes, "--workers", "2",
-           "--out", tmp_path / "e2")
+    _invoke("eval", "--policy", tmp_path / "one", "--system", "unicycle", *scenes, "--out", tmp_path / "e1")
+    _invoke("eval", "--policy", tmp_path / "one", "--system", "unicycle", *scenes, "--workers", "2",
+            "--out", tmp_path / "e2")
     first, second = (json.loads((tmp_path / e / "metrics.json").read_text()) for e in ("e1", "e2"))
     assert first["n_checkpoints"] == 2 and len(first["per_start"]) == 6
     assert _without(first) == _without(second)
@@ -119,18 +126,8 @@ def test_the_progress_counts_the_worker_slots_of_live_nodes_only():
 
 
 def test_gail_on_two_workers_trains_the_one_process_weights(tmp_path):
-    def invoke(*args):
-        result = runner.invoke(app, [str(a) for a in args])
-        assert result.exit_code == 0, result.output
-
-    invoke("collect", "--system", "unicycle", "--method", "none", "--episodes", "2", "--max-steps", "20", "--out",
-           tmp_path / "data", "--no-record")
-    train = ["train", "--dataset", tmp_path / "data", "--method", "gail", "--seeds", "0,1", "--env-steps", "512",
-             "--gail-envs", "8"]
-    invoke(*train, "--out", tmp_path / "one")
-    invoke(*train, "--workers", "2", "--out", tmp_path / "ray")
-    for seed in (0, 1):
-        one, ray = (_files(tmp_path / run / f"seed_{seed}") for run in ("one", "ray"))
+    runs = _train_with_and_without_workers(tmp_path, "--method", "gail", "--env-steps", "512", "--gail-envs", "8")
+    for one, ray in runs:
         assert one.keys() == ray.keys()
         for name in one:  # gail.json holds the wall time; train_config.json where its run ended up
             if name == "gail.json":
