@@ -185,9 +185,9 @@ def train_gail_one(config: TrainConfig, seed: int, output_dir: Path) -> Path:
     write_json(output_dir / "gail.json", {"env_steps": result.env_steps, "seconds": result.seconds,
                                           "reward_before": result.reward_before, "reward_after": result.reward_after,
                                           "iterations": result.iterations})
+    provenance = _provenance(config, seed)
     write_json(output_dir / CHECKPOINT / PROVENANCE,
-               _provenance(config, seed, data_method=data_provenance(config.dataset)["method"], method="gail",
-                           env_steps=result.env_steps))
+               {**provenance, "data_method": provenance["method"], "method": "gail", "env_steps": result.env_steps})
     return output_dir / CHECKPOINT
 
 

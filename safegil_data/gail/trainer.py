@@ -192,8 +192,7 @@ def train_gail(system: TaskSystem, policy_net: nn.Module, expert_observation: to
                                 for _ in range(config.discriminator_epochs)])
             with torch.no_grad():
                 reward = gail_reward(discriminator, data["observation"], data["action"])  # (B, T, 1)
-            data["next", "reward"] = reward
-            with torch.no_grad():
+                data["next", "reward"] = reward
                 advantage(data)
             flat = data.reshape(-1)
             for _ in range(config.ppo_epochs):
