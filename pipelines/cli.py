@@ -33,6 +33,7 @@ STAGES = {
              "Closed-loop rollouts from N starts per scene: success, collision and timeout rates, margins, distance."),
     "report": ("pipelines.report", "report_command",
                "Markdown table (mean ± std over seeds, best seed) and plots of collision and success rates."),
+    "edit": ("pipelines.edit", "cli", "Subset or merge datasets, keeping safegil's metadata, card and recording."),
     "push": ("pipelines.push", "push_command",
              "Publish a dataset to the Hugging Face hub with safegil's dataset card (needs HF_HUB_OFFLINE=0 and a "
              "token)."),

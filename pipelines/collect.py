@@ -11,7 +11,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated
 
-import torch
 import typer
 
 from pipelines._cli import check_replay_alone, int_list, one_line_errors
@@ -97,7 +96,7 @@ def run(config: CollectConfig) -> Path:
                 summary["episodes"] += 1
                 summary["terminations"][episode.termination] += 1
                 if recorder is not None:
-                    _record(recorder, system, episode)
+                    recorder.add_system_episode(system, episode)
 
             label = f"collect {config.collection.system} / {config.collection.method}"
             if config.cluster.enabled:
@@ -188,16 +187,6 @@ def _collect_rounds(config: CollectConfig, system: TaskSystem, task: str, counts
         episodes = info.run_rounds(config.collection, settings, train, on_round=on_round, on_step=counts.step,
                                    on_finish=counts.finish)
     return episodes, sizes
-
-
-def _record(recorder, system: TaskSystem, episode: Episode) -> None:
-    x = torch.from_numpy(episode.state)
-    rays = system.ray_angles(x).numpy()  # (T, R)
-    ranges = episode.observation[:, : rays.shape[1]]  # the range readings lead the observation
-    arrows = system.disturbance_vector(x, torch.from_numpy(episode.disturbance)).numpy()
-    recorder.add_episode(episode.index, episode.scene, system.dt, episode.state, episode.safety_margin,
-                         episode.disturbance, episode.action, rays, ranges, arrows, episode.termination,
-                         outlines=system.outlines(), extras=system.recording_extras(episode.state))
 
 
 @one_line_errors
@@ -298,13 +287,20 @@ def replayed(path: Path, out: Path, **options) -> CollectConfig:
         path = path / SAFEGIL_DIR / "config.json"
     try:
         recorded = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise SafegilError(f"--config {str(path)!r} does not exist") from None
+    except (ValueError, UnicodeDecodeError) as err:
+        raise SafegilError(f"--config {str(path)!r} is not a config.json written by `safegil collect` "
+                           f"({err!r})") from None
+    if isinstance(recorded, dict) and isinstance(recorded.get("edit"), dict):
+        raise SafegilError(f"--config {str(path)!r} was written by `safegil edit {recorded['edit'].get('operation')}`: "
+                           "replay each source's own config.json, then edit again")
+    try:
         collection = CollectionConfig.from_recorded(recorded["config"])
         settings = {}
         for key, cls in (("dagger", DaggerConfig), ("dart", DartConfig)):
             if key in recorded:
                 settings[key] = cls(**{**recorded[key], "hidden_dims": tuple(recorded[key]["hidden_dims"])})
-    except FileNotFoundError:
-        raise SafegilError(f"--config {str(path)!r} does not exist") from None
     except (ValueError, KeyError, TypeError, AttributeError) as err:
         raise SafegilError(f"--config {str(path)!r} is not a config.json written by `safegil collect` "
                            f"({err!r})") from None

@@ -33,7 +33,7 @@ class InspectConfig:
             if "config" not in config:
                 raise SafegilError(f"{str(root)!r} has no safegil/config.json (its scenes, method and system): inspect "
                                    "reads datasets made by `safegil collect`; lerobot's editing tools drop that "
-                                   "folder (docs/collection.md says how to subset or merge and keep it)")
+                                   "folder (`safegil edit` subsets and merges and keeps it)")
             systems.append(config["config"].get("system"))
         if len(set(systems)) > 1:
             raise SafegilError(f"cannot compare datasets of different systems: {str(self.datasets[0])!r} is "

@@ -10,20 +10,25 @@ from safegil_data.methods import method_info
 from safegil_data.systems.task import TaskSystem
 
 
-def write_card(root: Path, repo_id: str, system: TaskSystem, resolved, summary: dict) -> Path:
+def write_card(root: Path, repo_id: str, system: TaskSystem, resolved, summary: dict, edit: dict | None = None
+               ) -> Path:
+    """``edit``: what `safegil edit` recorded (operation, sources); the hyperparameters shown are then those of the
+    first source, and a section lists every source."""
     config = resolved.config
     t = summary["terminations"]
     info = method_info(config.method)
     injector = injector_class(config.method)
     uses_adversary = injector is not None and injector.uses_adversary
-    description = info.description
+    methods = edit["methods"] if edit else [config.method]
+    description = info.description if methods == [config.method] else \
+        f"demonstrations merged from {len(edit['sources'])} datasets ({', '.join(methods)})"
     tags = list(dict.fromkeys(["LeRobot", "safegil", "mpc-safegil", "imitation-learning", "safety", system.name,
-                               config.method]))  # each once: the method may be mpc-safegil itself
+                               *methods]))  # each once: the method may be mpc-safegil itself
     front = "\n".join([
         "---", "license: apache-2.0", "task_categories:", "- robotics", "tags:", *(f"- {t}" for t in tags),
         "configs:", "- config_name: default", "  data_files: data/*/*.parquet", "---"])
     hyper = {
-        "system": system.name, "method": config.method, "episodes": config.episodes, "seed": config.seed,
+        "system": system.name, "method": "+".join(methods), "episodes": config.episodes, "seed": config.seed,
         "d_bar_max_fraction_of_u_bar": resolved.d_bar_max_fraction,
         "adversary_mppi": resolved.adversary.to_dict() if uses_adversary else None,
         **({"adversary_dynamics": config.adversary_dynamics} if uses_adversary else {}),
@@ -73,7 +78,7 @@ Per-episode metadata (seed, termination, obstacles, scene, minimum margin) are e
 The full resolved configuration is `safegil/config.json`; a Rerun recording of every episode is
 `safegil/recording.rrd` (`safegil view <dataset>`).
 
-## Loading
+{_edit_section(edit) if edit else ""}## Loading
 
 ```python
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -83,3 +88,32 @@ ds = LeRobotDataset("{repo_id}", root="<this directory>")
     path = root / "README.md"
     path.write_text(front + "\n" + body)
     return path
+
+
+def _edit_section(edit: dict) -> str:
+    rows = "\n".join(f"| {s['repo_id']} | {s['method']} | {s['seed']} | {_ranges(s['episodes'])} |"
+                      for s in edit["sources"])
+    merged = ("; each episode's `safegil/method`, `safegil/source_repo_id` and `safegil/source_episode` say where it "
+              "came from") if edit["operation"] == "merge" else ""
+    whose = "the first source's" if edit["operation"] == "merge" else "the source's"
+    return f"""## Made with `safegil edit {edit['operation']}`
+
+The hyperparameters above are {whose}; each source's own are in `safegil/config.json` (`edit`){merged}.
+
+| source | method | seed | episodes |
+|---|---|---|---|
+{rows}
+
+"""
+
+
+def _ranges(indices: list[int]) -> str:
+    """0,1,2,3,7 -> "0:4, 7" (half-open ranges, as `--episodes` takes them)."""
+    parts, start = [], None
+    for i, value in enumerate(indices):
+        if start is None:
+            start = value
+        if i + 1 == len(indices) or indices[i + 1] != value + 1:
+            parts.append(str(start) if value == start else f"{start}:{value + 1}")
+            start = None
+    return ", ".join(parts)

@@ -10,6 +10,7 @@ path skips or memoizes those three (``state_only_fast_path``, ``DatasetWriter(fa
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import logging
 from collections.abc import Iterable, Iterator
@@ -148,8 +149,10 @@ class DatasetWriter:
             self.dataset.meta.get_task_index = task_index
         self.count = 0
 
-    def add(self, episode: Episode) -> None:
-        self._pending = episode_metadata(episode)
+    def add(self, episode: Episode, metadata: dict | None = None) -> None:
+        """``metadata``: the episode's ``safegil/*`` columns as they are to be stored (default: computed from the
+        episode; an edited dataset passes its source's, so nothing is recomputed from float32 frames)."""
+        self._pending = episode_metadata(episode) if metadata is None else metadata
         self.dataset.save_episode(episode_data=episode_buffer(episode, self.count, self.fps, self.task))
         self.count += 1
 
@@ -193,12 +196,52 @@ def read_episode_metadata(root: str | Path):
     if missing:
         raise SafegilError(f"dataset {str(root)!r} lacks the per-episode safegil metadata "
                            f"({', '.join(EPISODE_PREFIX + c for c in missing)} in meta/episodes): lerobot's editing "
-                           "tools drop it; docs/collection.md says how to subset or merge and keep it")
+                           "tools drop it; `safegil edit` subsets and merges and keeps it")
     keep = ["episode_index", "length"] + [c for c in frame.columns if c.startswith(EPISODE_PREFIX)]
     out = frame[keep].rename(columns=lambda c: c.removeprefix(EPISODE_PREFIX))
     for column in ("obstacles", "scene", "final_state"):
         out[column] = out[column].map(json.loads)
     return out.sort_values("episode_index").reset_index(drop=True)
+
+
+def read_episodes(root: str | Path, indices: Iterable[int] | None = None) -> Iterator[tuple[Episode, dict]]:
+    """The stored episodes (all, or ``indices`` in that order) as ``Episode`` objects, each with its ``safegil/*``
+    columns exactly as stored; what ``DatasetWriter.add(episode, metadata)`` writes back unchanged."""
+    import pandas as pd
+
+    from safegil_data.scenes import Scene
+
+    root = Path(root)
+    read_episode_metadata(root)  # a clear error when the safegil columns are gone
+    files = sorted(Path(root, "meta", "episodes").glob("*/*.parquet"))
+    rows = pd.concat([pd.read_parquet(f) for f in files], ignore_index=True).set_index("episode_index")
+    frames = read_frames(root)
+    wanted = list(rows.index) if indices is None else list(indices)
+    by_episode = {k: v for k, v in frames[frames["episode_index"].isin(wanted)].groupby("episode_index")}
+    for index in wanted:
+        row, table = rows.loc[index], by_episode[index].sort_values("frame_index")
+        metadata = {c: _plain(row[c]) for c in rows.columns if c.startswith(EPISODE_PREFIX)}
+        column = functools.partial(_stacked, table)
+        extra = {"round": metadata.get(f"{EPISODE_PREFIX}round", 0)}
+        if f"{EPISODE_PREFIX}noise_covariance" in metadata:
+            extra["noise_covariance"] = json.loads(metadata[f"{EPISODE_PREFIX}noise_covariance"])
+        yield Episode(
+            index=int(index), seed=metadata[f"{EPISODE_PREFIX}seed"],
+            scene=Scene.from_dict(json.loads(metadata[f"{EPISODE_PREFIX}scene"]), source=f"{root} episode {index}"),
+            termination=metadata[f"{EPISODE_PREFIX}termination"], observation=column("observation.state"),
+            state=column("observation.environment_state"), action=column("action"),
+            disturbance=column("disturbance"), applied_action=column("applied_action"),
+            safety_margin=column("safety_margin").reshape(-1), disturbance_bound=column("disturbance_bound"),
+            final_state=np.asarray(json.loads(metadata[f"{EPISODE_PREFIX}final_state"])), extra=extra), metadata
+
+
+def _stacked(table, name: str) -> np.ndarray:
+    return np.stack(table[name].to_numpy())
+
+
+def _plain(value):
+    """A pandas cell as the Python value lerobot was given (numpy scalars back to int / float / str)."""
+    return value.item() if isinstance(value, np.generic) else value
 
 
 def differing_files(a: str | Path, b: str | Path) -> list[str]:

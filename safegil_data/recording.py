@@ -160,6 +160,19 @@ class CollectionRecorder:
             rec.send_columns(f"{root}/plots/action/{name}", indexes=times,
                              columns=rr.Scalars.columns(scalars=action[:, i].astype(np.float64)))
 
+    def add_system_episode(self, system, episode) -> None:
+        """A collected episode (``collection.Episode``) of ``system``, its rays and disturbance arrows as the
+        system draws them."""
+        import torch
+
+        x = torch.from_numpy(episode.state)
+        rays = system.ray_angles(x).numpy()  # (T, R)
+        ranges = episode.observation[:, : rays.shape[1]]  # the range readings lead the observation
+        arrows = system.disturbance_vector(x, torch.from_numpy(episode.disturbance)).numpy()
+        self.add_episode(episode.index, episode.scene, system.dt, episode.state, episode.safety_margin,
+                         episode.disturbance, episode.action, rays, ranges, arrows, episode.termination,
+                         outlines=system.outlines(), extras=system.recording_extras(episode.state))
+
     def _log_extras(self, root: str, scene: Scene, extras: dict, frames: np.ndarray, dt: float) -> None:
         rr, rec = self._rr, self.rec
         times = [rr.TimeColumn(FRAME_TIMELINE, sequence=frames), rr.TimeColumn(TIME_TIMELINE, duration=frames * dt)]

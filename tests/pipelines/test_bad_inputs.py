@@ -53,6 +53,10 @@ def inputs(tmp_path_factory):
     no_data = base / "no_data"
     shutil.copytree(base / "unicycle", no_data)
     shutil.rmtree(no_data / "data")
+    merged = base / "merged"  # what `safegil edit merge` records beside its data
+    shutil.copytree(base / "unicycle", merged)
+    recorded = json.loads((merged / "safegil" / "config.json").read_text())
+    (merged / "safegil" / "config.json").write_text(json.dumps({**recorded, "edit": {"operation": "merge"}}))
     (base / "plain").mkdir()
     (base / "a_file").write_text("x")
     (base / "runs_bad" / "r").mkdir(parents=True)
@@ -198,6 +202,24 @@ CASES = [
     (["inspect", "{X}/unicycle", "--against", "{X}/quadrotor", "--out", "OUT"], "different systems"),
     (["inspect", "{X}/unicycle", "--out", "{X}/unicycle", "--overwrite"], "overlaps the input"),
     (["inspect", "{X}/unicycle", "--out", "{X}/unicycle/meta", "--overwrite"], "overlaps the input"),
+    (["collect", "--config", "{X}/merged", "--out", "OUT"], "written by `safegil edit merge`"),
+    # edit
+    (["edit", "subset", "{X}/unicycle", "--episodes", "0:2", "--out", "OUT"], "'0:2' must lie in 0:1"),
+    (["edit", "subset", "{X}/unicycle", "--episodes", "1:0", "--out", "OUT"], "'1:0' must lie in 0:1"),
+    (["edit", "subset", "{X}/unicycle", "--episodes", "-1", "--out", "OUT"], "'-1' must lie in 0:1"),
+    (["edit", "subset", "{X}/unicycle", "--episodes", "first", "--out", "OUT"], "'first' must be an index"),
+    (["edit", "subset", "{X}/unicycle", "--episodes", "0,0", "--out", "OUT"], "selects episode 0 more than once"),
+    (["edit", "subset", "{X}/plain", "--episodes", "0", "--out", "OUT"], "plain' is not a LeRobot dataset"),
+    (["edit", "subset", "{X}/edited", "--episodes", "0", "--out", "OUT"], "edited' has no safegil/config.json"),
+    (["edit", "subset", "{X}/unicycle", "--episodes", "0", "--out", "{X}/unicycle", "--overwrite"],
+     "overlaps the input"),
+    (["edit", "subset", "{X}/unicycle", "--episodes", "0", "--out", "OUT", "--repo-id", "../../etc x"],
+     "not a valid hub repo id"),
+    (["edit", "merge", "{X}/unicycle", "--out", "OUT"], "merge takes two or more datasets, got 1"),
+    (["edit", "merge", "{X}/unicycle", "{X}/unicycle", "--out", "OUT"], "names one dataset twice"),
+    (["edit", "merge", "{X}/unicycle", "{X}/quadrotor", "--out", "OUT"], "they differ in system"),
+    (["edit", "merge", "{X}/unicycle", "{X}/bad_parquet", "--out", "OUT"], "is not a readable parquet file"),
+    (["edit", "merge", "{X}/unicycle", "{X}/merged", "--out", "{X}/merged/x"], "overlaps the input"),
     # report
     (["report", "--runs", "{X}/empty_runs", "--out", "OUT"], "no metrics.json under"),
     (["report", "--runs", "{X}/runs_bad", "--out", "OUT"], "is not a metrics.json written by `safegil eval`"),
@@ -246,7 +268,8 @@ def test_bad_input_is_one_line_error_that_writes_nothing(inputs, tmp_path, args,
 
 def test_the_matrix_covers_every_stage():
     assert len(CASES) >= 80
-    assert {a[0] for a, _ in CASES} == {"collect", "train", "eval", "inspect", "report", "bench", "verify", "view"}
+    assert {a[0] for a, _ in CASES} == {"collect", "train", "eval", "inspect", "edit", "report", "bench", "verify",
+                                        "view"}
 
 
 def test_the_datasets_the_matrix_reads_are_fine(inputs):
