@@ -168,7 +168,9 @@ race-%: setup
 # Every policy is evaluated on the shipped test scene (QP_STARTS equally spaced starts) and on a suite of unseen
 # scenes from the training distribution (QP_SUITE_SCENES x QP_SUITE_STARTS); the report reads all of them.
 QP := $(OUT)/reproduce_quadruped
-QP_SEEDS ?= 0,1,2,3,4
+QP_SEEDS ?= 0,1,2,3,4,5,6,7,8,9
+# GAIL's seeds: each is about 5 minutes of robot experience here
+QP_GAIL_SEEDS ?= 0,1,2,3,4
 QP_STEPS ?= 2000
 QP_DEMOS ?= 20 40 60 80
 QP_STARTS ?= 20
@@ -207,11 +209,11 @@ qp-run-%: setup
 	$(call qp-eval,$$p,$$name)
 
 # qp-gail-<N> (Fig. 4): GAIL from the first N expert demonstrations (the BC data), QP_GAIL_STEPS transitions of
-# the robot per seed.
+# the robot per seed, QP_GAIL_SEEDS seeds.
 qp-gail-%: export OMP_NUM_THREADS := 1
 qp-gail-%: setup
 	$(BIN)/safegil train --method gail --dataset $(QP)/data/none --episodes $* --env-steps $(QP_GAIL_STEPS) \
-	  --out $(QP)/train/gail-$* --seeds $(QP_SEEDS) --overwrite
+	  --out $(QP)/train/gail-$* --seeds $(QP_GAIL_SEEDS) --overwrite
 	$(call qp-eval,$(QP)/train/gail-$*,gail-$*)
 
 # The budget adversary against the paper's setting, both through the robot (200 states; about 50 min here).

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 import statistics
@@ -485,11 +486,13 @@ def write_command(
 class ScaleBenchConfig:
     out_dir: Path
     workers: tuple[int, ...] = (1, 2)  # Ray workers per row; each row is one full-order collection
+    system: str = "quadruped"  # a system whose adversary can roll out a full-order simulator
+    dynamics: str = "mujoco"  # that simulator: the adversary's samples and the episodes run in it
     episodes: int = 8
     batch_size: int = 4  # episodes per Ray task (one wave)
-    num_samples: int = 100  # the adversary's N, through the 6-DoF MuJoCo quadrotor
-    horizon: int = 15
-    top_k: int = 10
+    num_samples: int | None = None  # the adversary's N, H, K; None = the system's preset (its collection budget)
+    horizon: int | None = None
+    top_k: int | None = None
     seed: int = 0
     overwrite: bool = False
 
@@ -498,18 +501,31 @@ class ScaleBenchConfig:
             raise SafegilError(f"workers={self.workers} must be one or more counts >= 1")
         if self.episodes < 1 or self.batch_size < 1:
             raise SafegilError(f"episodes={self.episodes} and batch_size={self.batch_size} must be >= 1")
-        MPPIConfig(self.num_samples, self.horizon, self.top_k)  # validates N, H, K
+        for name in ("num_samples", "horizon", "top_k"):
+            if getattr(self, name) is not None and getattr(self, name) < 1:
+                raise SafegilError(f"{name}={getattr(self, name)} must be >= 1")
+
+    def collection(self):
+        """The measured collection: MPC-SafeGIL with the adversary (and the episodes) in the full-order world."""
+        from safegil_data.collection import CollectionConfig
+
+        base = CollectionConfig(system=self.system, method="mpc-safegil", episodes=self.episodes, seed=self.seed,
+                                batch_size=self.batch_size, adversary_dynamics=self.dynamics, dynamics=self.dynamics)
+        system = base.make_system()
+        if self.dynamics == system.reduced_order_dynamics:
+            raise SafegilError(f"dynamics {self.dynamics!r} is system {self.system!r}'s reduced-order model; the "
+                               "benchmark measures a full-order collection")
+        preset = base.resolved().adversary
+        overrides = {k: getattr(self, k) for k in ("num_samples", "horizon", "top_k") if getattr(self, k)}
+        return dataclasses.replace(base, adversary=dataclasses.replace(preset, **overrides))
 
 
 def run_scale(config: ScaleBenchConfig) -> Path:
-    """Episodes/s of one full-order quadrotor collection with 1, 2, ... Ray workers, side by side; each worker
-    gets cores / workers threads (torch and MuJoCo) so that workers do not thrash."""
-    from safegil_data.collection import CollectionConfig
+    """Episodes/s of one full-order collection with 1, 2, ... Ray workers, side by side; each worker gets
+    cores / workers simulator threads so that workers do not thrash."""
     from safegil_data.distributed import ClusterConfig, collect_on_cluster, ray_cluster
 
-    collection = CollectionConfig(system="quadrotor", method="mpc-safegil", episodes=config.episodes,
-                                  seed=config.seed, batch_size=config.batch_size, adversary_dynamics="mujoco",
-                                  adversary=MPPIConfig(config.num_samples, config.horizon, config.top_k))
+    collection = config.collection()
     rows, reference = [], None
     with staged_output(config.out_dir, overwrite=config.overwrite) as stage:
         with progress_bar("scaling rows", total=len(config.workers), unit="rows") as advance:
@@ -555,85 +571,23 @@ def format_scale_table(rows: list[dict]) -> str:
 def scale_command(
     out: Annotated[Path, typer.Option("--out", help="Output directory (bench_scale.json, bench_scale.md).")],
     workers: Annotated[str, typer.Option(help="Comma-separated Ray worker counts, one row each.")] = "1,2",
+    system: Annotated[str, typer.Option(help="A system with a full-order simulator (quadruped, quadrotor).")
+                      ] = "quadruped",
     episodes: Annotated[int, typer.Option(help="Episodes per row.")] = 8,
     batch_size: Annotated[int, typer.Option(help="Episodes per Ray task.")] = 4,
-    samples: Annotated[int, typer.Option("--samples", "-N", help="Adversary samples.")] = 100,
-    horizon: Annotated[int, typer.Option("--horizon", "-H", help="Adversary horizon, steps.")] = 15,
+    samples: Annotated[int | None, typer.Option("--samples", "-N", help="Adversary samples; default: preset.")
+                       ] = None,
+    horizon: Annotated[int | None, typer.Option("--horizon", "-H", help="Adversary horizon, steps; default: preset.")
+                       ] = None,
+    top_k: Annotated[int | None, typer.Option("--top-k", "-K", help="Adversary top K; default: preset.")] = None,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
 ) -> None:
-    """Episodes/s of a full-order (6-DoF MuJoCo adversary) quadrotor collection on 1, 2, ... Ray workers."""
-    config = ScaleBenchConfig(out_dir=out, workers=int_list("--workers", workers), episodes=episodes,
-                              batch_size=batch_size, num_samples=samples, horizon=horizon, overwrite=overwrite)
+    """Episodes/s of a full-order collection (adversary and episodes in the system's MuJoCo world) on 1, 2, ...
+    Ray workers."""
+    config = ScaleBenchConfig(out_dir=out, workers=int_list("--workers", workers), system=system, episodes=episodes,
+                              batch_size=batch_size, num_samples=samples, horizon=horizon, top_k=top_k,
+                              overwrite=overwrite)
+    config.collection()  # names and settings checked before any cluster starts
     path = run_scale(config)
     typer.echo(format_scale_table(json.loads((path / "bench_scale.json").read_text())["rows"]))
     typer.echo(f"wrote {path}/bench_scale.json")
-
-
-@dataclass(frozen=True)
-class QuadrupedBenchConfig:
-    out_dir: Path
-    robots: int = 100  # for the fall rate under random command switching
-    seconds: float = 40.0  # per robot
-    seed: int = 0
-    overwrite: bool = False
-
-    def __post_init__(self) -> None:
-        if self.robots < 1 or not self.seconds > 0:
-            raise SafegilError(f"robots={self.robots} must be >= 1 and seconds={self.seconds} > 0")
-
-
-def run_quadruped(config: QuadrupedBenchConfig) -> Path:
-    """The Go1-class trot: commanded vs achieved (v, omega) over a grid of the command box (steady part), and the
-    fall rate under random command switching every U(0.2, 1) s."""
-    from safegil_data.quadruped import model as quadruped
-    from safegil_data.quadruped.trot import COMMAND_RATE_HZ, random_switching, simulate
-
-    grid = np.array([(v, w) for v in (-0.5, 0.0, 0.5, 1.0, 1.5) for w in (-1.0, 0.0, 1.0)])  # (15, 2)
-    with staged_output(config.out_dir, overwrite=config.overwrite) as stage:
-        with progress_bar("quadruped: tracking grid, then random switching", total=None):
-            start = time.perf_counter()
-            tracked = simulate(lambda t, prev: grid * (t >= 0.5), robots=len(grid), seconds=6.0)
-            steady = tracked["velocity"][tracked["t"] > 3.0].mean(axis=0)  # (15, 2) after ramp and settling
-            switching = simulate(random_switching(np.random.default_rng(config.seed), config.robots),
-                                 robots=config.robots, seconds=config.seconds)
-            seconds = time.perf_counter() - start
-        rows = [{"command": [float(a), float(b)], "achieved": [float(c), float(d)], "fell": bool(f)}
-                for (a, b), (c, d), f in zip(grid, steady, tracked["fallen"], strict=True)]
-        report = {"tracking": rows, "falls": int(switching["fallen"].sum()), "robots": config.robots,
-                  "robot_seconds": config.robots * config.seconds,
-                  "fall_rate": float(switching["fallen"].mean()),
-                  "physics": {"timestep_s": quadruped.PHYSICS_DT_S, "command_rate_hz": COMMAND_RATE_HZ,
-                              "substeps_per_command": round(1 / (COMMAND_RATE_HZ * quadruped.PHYSICS_DT_S)),
-                              "integrator": "implicitfast", "contacts": "feet (2 cm spheres) on a plane, condim 3",
-                              "joint_pd": [quadruped.KP_N_M_RAD, quadruped.KV_N_M_S_RAD]},
-                  "wall_s": seconds, "config": to_jsonable(config)}
-        write_json(stage / "bench_quadruped.json", report)
-        (stage / "bench_quadruped.md").write_text(format_quadruped_table(report) + "\n")
-    return config.out_dir
-
-
-def format_quadruped_table(report: dict) -> str:
-    lines = ["| commanded v (m/s) | commanded ω (rad/s) | achieved v | achieved ω | fell |",
-             "|---:|---:|---:|---:|---|"]
-    for r in report["tracking"]:
-        lines.append(f"| {r['command'][0]:+.1f} | {r['command'][1]:+.1f} | {r['achieved'][0]:+.2f} | "
-                     f"{r['achieved'][1]:+.2f} | {'yes' if r['fell'] else 'no'} |")
-    lines.append(f"\nRandom command switching: {report['falls']} of {report['robots']} robots fell in "
-                 f"{report['robot_seconds']:,.0f} robot-seconds.")
-    return "\n".join(lines)
-
-
-@cli.command("quadruped")
-@one_line_errors
-def quadruped_command(
-    out: Annotated[Path, typer.Option("--out", help="Output directory (bench_quadruped.json, .md).")],
-    robots: Annotated[int, typer.Option(help="Robots under random command switching.")] = 100,
-    seconds: Annotated[float, typer.Option(help="Seconds per robot.")] = 40.0,
-    seed: Annotated[int, typer.Option(help="Seed of the random commands.")] = 0,
-    overwrite: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
-) -> None:
-    """The Go1-class quadruped's trot: command tracking over the box and the fall rate under random switching."""
-    path = run_quadruped(QuadrupedBenchConfig(out_dir=out, robots=robots, seconds=seconds, seed=seed,
-                                              overwrite=overwrite))
-    typer.echo(format_quadruped_table(json.loads((path / "bench_quadruped.json").read_text())))
-    typer.echo(f"wrote {path}/bench_quadruped.json")
