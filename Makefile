@@ -37,10 +37,12 @@ help:
 setup: $(BIN)/safegil
 
 # Bytecode is compiled once at install: where PYTHONDONTWRITEBYTECODE is set, every command would otherwise
-# recompile torch and lerobot on import (tens of seconds each).
+# recompile torch and lerobot on import (tens of seconds each), and safegil's own modules (a tenth of a second
+# before any error can be printed; a source edited later is recompiled in memory, as Python always does).
 $(BIN)/safegil: pyproject.toml uv.lock
 	@command -v uv >/dev/null 2>&1 || python3 -m uv --version >/dev/null 2>&1 || python3 -m pip install --quiet uv
 	$(UV) sync --frozen --compile-bytecode
+	$(BIN)/python -m compileall -q safegil_data pipelines policies
 	@touch $@
 
 test: setup

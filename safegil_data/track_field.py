@@ -13,7 +13,6 @@ from functools import lru_cache
 
 import numpy as np
 import torch
-from scipy.spatial import cKDTree
 
 from safegil_data.tracks import Track
 
@@ -106,6 +105,8 @@ def _host_fields(track: Track) -> tuple[np.ndarray, np.ndarray, tuple[float, flo
     # of (left width - offset) and (right width + offset), the offset being the signed distance to the
     # centerline. This stays right where an inner edge folds over itself in a hairpin tighter than the track
     # is wide (Spielberg has one), where a distance to the edge polylines would not.
+    from scipy.spatial import cKDTree  # here, not at import: every command loads the racecar's module
+
     center, s, tangent = track.resampled(CENTERLINE_SPACING_M)
     dist, nearest = cKDTree(center).query(cells, workers=-1)
     left_normal = np.stack((-tangent[:, 1], tangent[:, 0]), axis=1)
