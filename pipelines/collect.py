@@ -6,7 +6,6 @@ import dataclasses
 import hashlib
 import json
 import shlex
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated
@@ -14,11 +13,11 @@ from typing import Annotated
 import typer
 
 from pipelines._cli import check_replay_alone, int_list, one_line_errors
-from safegil_data.card import write_card
 from safegil_data.collection import CollectionConfig, Episode, collect, method_names
 from safegil_data.dagger import DaggerConfig
 from safegil_data.dart import DartConfig
-from safegil_data.dataset import DatasetWriter
+from safegil_data.dataset import DatasetOutput, DatasetWriter
+from safegil_data.dataset_files import SAFEGIL_DIR
 from safegil_data.distributed import ClusterConfig, collect_on_cluster
 from safegil_data.errors import SafegilError, check_repo_id
 from safegil_data.journal import EpisodeJournal
@@ -28,8 +27,6 @@ from safegil_data.progress import collection_progress
 from safegil_data.registry import system_names
 from safegil_data.systems.task import TaskSystem
 
-SAFEGIL_DIR = "safegil"  # inside the dataset root: resolved config, recording, collection summary
-RECORDING = "recording.rrd"
 REPLAY_OPTIONS = {"out", "config", "record", "overwrite", "resume", "workers", "ray_address"}  # beside --config
 
 
@@ -72,31 +69,18 @@ def run(config: CollectConfig) -> Path:
     resolved = config.collection.resolved()
     system: TaskSystem = config.collection.make_system()
     on_policy = method_info(config.collection.method).on_policy
-    summary = {"terminations": {"collision": 0, "success": 0, "timeout": 0}, "frames": 0, "episodes": 0}
     with staged_output(config.out_dir, overwrite=config.overwrite, create=False,
                        inputs=[config.collection.scene, config.collection.track],
                        resume=None if on_policy else config.resume) as root:
         journal = None if on_policy else EpisodeJournal(root.parent / JOURNAL, _journal_key(config, resolved))
-        writer = DatasetWriter(root, config.resolved_repo_id, system, resolved.task, fast=config.fast_write)
-        started = time.perf_counter()  # after lerobot's import (5 s), which is not collection work
-        recorder = None
+        output = DatasetOutput(root, config.resolved_repo_id, system, resolved.task, fast=config.fast_write,
+                               recording_id=recording_id(config, resolved) if config.record else None)
+        summary = output.summary
         try:
-            (root / SAFEGIL_DIR).mkdir()
-            if config.record:
-                from safegil_data.recording import CollectionRecorder
-
-                recorder = CollectionRecorder(root / SAFEGIL_DIR / RECORDING, recording_id(config, resolved),
-                                              system.control_names, model_view=system.has_model_view)
-
             def on_episode(episode: Episode) -> None:
                 if journal is not None:
                     journal.add(episode)  # first: once journaled, a kill -9 cannot lose it
-                writer.add(episode)
-                summary["frames"] += episode.length
-                summary["episodes"] += 1
-                summary["terminations"][episode.termination] += 1
-                if recorder is not None:
-                    recorder.add_system_episode(system, episode)
+                output.add(episode)
 
             label = f"collect {config.collection.system} / {config.collection.method}"
             if config.cluster.enabled:
@@ -123,17 +107,11 @@ def run(config: CollectConfig) -> Path:
                         collect(config.collection, on_episode=on_episode, on_step=counts.step,
                                 on_finish=counts.finish, start=len(done))
         finally:
-            writer.close()
-            if recorder is not None:
-                recorder.close()
-        seconds = time.perf_counter() - started
-        summary.update(seconds=seconds, frames_per_s=summary["frames"] / seconds)
+            output.close()
         extra = {method_info(config.collection.method).settings: dataclasses.asdict(config.rounds_settings)} \
             if on_policy else {}
-        write_json(root / SAFEGIL_DIR / "config.json", {**resolved.to_dict(), "repo_id": config.resolved_repo_id,
-                                                        "system": system.describe(), "fps": writer.fps, **extra})
-        write_json(root / SAFEGIL_DIR / "summary.json", summary)
-        write_card(root, config.resolved_repo_id, system, resolved, summary)
+        output.finish({**resolved.to_dict(), "repo_id": config.resolved_repo_id, "system": system.describe(),
+                       "fps": output.writer.fps, **extra}, resolved)
     return config.out_dir
 
 

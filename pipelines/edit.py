@@ -13,7 +13,6 @@ from __future__ import annotations
 import hashlib
 import json
 import shlex
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated
@@ -21,12 +20,10 @@ from typing import Annotated
 import typer
 
 from pipelines._cli import one_line_errors
-from safegil_data.dataset_files import check_dataset, safegil_config
+from safegil_data.dataset_files import SAFEGIL_DIR, check_dataset, safegil_config
 from safegil_data.errors import SafegilError, check_repo_id
-from safegil_data.outputs import check_not_overlapping, staged_output, write_json
+from safegil_data.outputs import check_not_overlapping, staged_output
 
-SAFEGIL_DIR = "safegil"
-RECORDING = "recording.rrd"
 ORIGIN_COLUMNS = ("method", "source_repo_id", "source_episode")  # added by a merge (kept when already there)
 # A column some sources lack gets this value in a merge; any other missing column is an error.
 MISSING_COLUMN = {"noise_covariance": "null"}  # DART's per-episode covariance, JSON
@@ -115,9 +112,8 @@ def _short(value) -> str:
 
 
 def run(config: EditConfig) -> Path:
-    from safegil_data.card import write_card
     from safegil_data.collection import CollectionConfig
-    from safegil_data.dataset import DatasetWriter, read_episodes
+    from safegil_data.dataset import DatasetOutput, read_episodes
     from safegil_data.methods import method_info
 
     saved = [safegil_config(s.dataset) for s in config.sources]
@@ -145,38 +141,19 @@ def run(config: EditConfig) -> Path:
     # The card's hyperparameters are the first source's own collection (as `safegil collect` resolves it).
     shown = CollectionConfig.from_recorded({**edit["card_config"], "episodes": episodes})
     resolved, system = shown.resolved(), shown.make_system()
-    summary = {"terminations": {"collision": 0, "success": 0, "timeout": 0}, "frames": 0, "episodes": 0,
-               "edit": config.operation}
-    started = time.perf_counter()
     with staged_output(config.out_dir, overwrite=config.overwrite, create=False,
                        inputs=[s.dataset for s in config.sources]) as root:
-        writer = DatasetWriter(root, repo_id, system, first["task"])
-        recorder = None
+        content = hashlib.sha256(json.dumps(edit, sort_keys=True).encode()).hexdigest()[:12]
+        output = DatasetOutput(root, repo_id, system, first["task"],
+                               recording_id=f"{repo_id}-{content}" if config.record else None)
+        output.summary["edit"] = config.operation
         try:
-            (root / SAFEGIL_DIR).mkdir()
-            if config.record:
-                from safegil_data.recording import CollectionRecorder
-
-                content = hashlib.sha256(json.dumps(edit, sort_keys=True).encode()).hexdigest()[:12]
-                recorder = CollectionRecorder(root / SAFEGIL_DIR / RECORDING, f"{repo_id}-{content}",
-                                              system.control_names, model_view=system.has_model_view)
             for episode, metadata in rows:
-                episode.index = writer.count
-                writer.add(episode, metadata)
-                summary["frames"] += episode.length
-                summary["episodes"] += 1
-                summary["terminations"][episode.termination] += 1
-                if recorder is not None:
-                    recorder.add_system_episode(system, episode)
+                episode.index = output.summary["episodes"]
+                output.add(episode, metadata)
         finally:
-            writer.close()
-            if recorder is not None:
-                recorder.close()
-        seconds = time.perf_counter() - started
-        summary.update(seconds=seconds, frames_per_s=summary["frames"] / seconds)
-        write_json(root / SAFEGIL_DIR / "config.json", recorded)
-        write_json(root / SAFEGIL_DIR / "summary.json", summary)
-        write_card(root, repo_id, system, resolved, summary, edit=edit)
+            output.close()
+        output.finish(recorded, resolved, edit=edit)
     return config.out_dir
 
 

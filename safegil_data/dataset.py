@@ -13,13 +13,17 @@ import contextlib
 import functools
 import json
 import logging
+import time
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 import numpy as np
 
-from safegil_data.collection import Episode
+from safegil_data.card import write_card
+from safegil_data.collection import TERMINATIONS, Episode
+from safegil_data.dataset_files import RECORDING, SAFEGIL_DIR
 from safegil_data.errors import SafegilError
+from safegil_data.outputs import write_json
 from safegil_data.systems.task import TaskSystem
 
 EPISODE_PREFIX = "safegil/"  # extra columns of meta/episodes/*.parquet
@@ -172,6 +176,53 @@ def sort_stats_keys(root: Path) -> None:
         stats = json.loads(path.read_text(encoding="utf-8"))
         with open(path, "w", encoding="utf-8") as f:
             json.dump(stats, f, indent=4, ensure_ascii=False, sort_keys=True)
+
+class DatasetOutput:
+    """What a stage writes for a sequence of episodes, kept in step: the LeRobot dataset, its Rerun recording
+    (``recording_id`` None: none) and the summary counts; ``finish`` adds config.json, summary.json and the card."""
+
+    def __init__(self, root: Path, repo_id: str, system: TaskSystem, task: str, *, recording_id: str | None,
+                 fast: bool = True) -> None:
+        self.root, self.repo_id, self.system = Path(root), repo_id, system
+        self.writer = DatasetWriter(root, repo_id, system, task, fast=fast)
+        self.summary: dict = {"terminations": dict.fromkeys(TERMINATIONS, 0), "frames": 0, "episodes": 0}
+        self.recorder = None
+        try:
+            (self.root / SAFEGIL_DIR).mkdir()
+            if recording_id is not None:
+                from safegil_data.recording import CollectionRecorder
+
+                self.recorder = CollectionRecorder(self.root / SAFEGIL_DIR / RECORDING, recording_id,
+                                                   system.control_names, model_view=system.has_model_view)
+        except BaseException:
+            self.writer.close()
+            raise
+        self.started = time.perf_counter()  # after lerobot's import (seconds), which is not the stage's work
+
+    def add(self, episode: Episode, metadata: dict | None = None) -> None:
+        self.writer.add(episode, metadata)
+        self.summary["frames"] += episode.length
+        self.summary["episodes"] += 1
+        self.summary["terminations"][episode.termination] += 1
+        if self.recorder is not None:
+            self.recorder.add_system_episode(self.system, episode)
+
+    def close(self) -> None:
+        """Finalize the dataset and the recording (also after an error: the staging area is then removed)."""
+        try:
+            self.writer.close()
+        finally:
+            if self.recorder is not None:
+                self.recorder.close()
+        seconds = time.perf_counter() - self.started
+        self.summary.update(seconds=seconds, frames_per_s=self.summary["frames"] / seconds)
+
+    def finish(self, config: dict, resolved, edit: dict | None = None) -> None:
+        """``config``: what safegil/config.json records; ``resolved``: the collection the card describes."""
+        write_json(self.root / SAFEGIL_DIR / "config.json", config)
+        write_json(self.root / SAFEGIL_DIR / "summary.json", self.summary)
+        write_card(self.root, self.repo_id, self.system, resolved, self.summary, edit=edit)
+
 
 def write_episodes(root: Path, repo_id: str, system: TaskSystem, task: str, episodes: Iterable[Episode], *,
                    fast: bool = True) -> Path:

@@ -7,6 +7,9 @@ from pathlib import Path
 
 from safegil_data.errors import SafegilError
 
+SAFEGIL_DIR = "safegil"  # inside a dataset root: resolved config, Rerun recording, summary
+RECORDING = "recording.rrd"
+
 
 def _json(path: Path):
     try:
@@ -41,5 +44,5 @@ def check_dataset(root: Path) -> dict:
 
 def safegil_config(root: Path) -> dict:
     """safegil/config.json of a dataset made by `safegil collect`; {} for other LeRobot datasets."""
-    path = Path(root) / "safegil" / "config.json"
+    path = Path(root) / SAFEGIL_DIR / "config.json"
     return _json(path) if path.is_file() else {}
