@@ -285,9 +285,8 @@ def _run_wave(system: TaskSystem, expert, injector, resolved: ResolvedCollection
         else:
             full = world.step(full, applied)  # (A, width)
             x = world.project(full).to(device)  # (A, nx)
-        collided = system.margin(x[:, None, :], scenes)[:, 0] <= 0  # (A,)
-        succeeded = system.success(x, task.goals) & ~collided  # (A,)
-        done = collided | succeeded | (t + 1 >= steps)  # (A,)
+        end = system.step_end(x, system.margin(x[:, None, :], scenes)[:, 0], task.goals, t + 1, steps)
+        done = end.done  # (A,)
         if on_step is not None:
             on_step(len(rows))
         if bool(done.any()):
@@ -296,7 +295,7 @@ def _run_wave(system: TaskSystem, expert, injector, resolved: ResolvedCollection
                 i = rows[j]
                 lengths[i] = t + 1
                 final[i] = x_np[j]
-                termination[i] = "collision" if collided[j] else "success" if succeeded[j] else "timeout"
+                termination[i] = end.termination(j)
                 if on_finish is not None:
                     on_finish(termination[i])
             keep = torch.nonzero(~done)[:, 0]  # (A',)

@@ -220,12 +220,11 @@ def rollout(system: TaskSystem, controller: Controller, starts: np.ndarray, scen
             states[i].append(n_np[j])
             distance[i] += float(np.hypot(*(n_np[j, :2] - x_np[j, :2])))
             min_margin[i] = min(min_margin[i], float(m_np[j]))
-        collided = margin_next <= 0
-        succeeded = system.success(nxt, task.goals) & ~collided
-        done = collided | succeeded | (t + 1 >= max_steps)
+        end = system.step_end(nxt, margin_next, task.goals, t + 1, max_steps)
+        done = end.done
         for j in torch.nonzero(done)[:, 0].tolist():
             i = rows[j]
-            outcome[i] = "collision" if collided[j] else "success" if succeeded[j] else "timeout"
+            outcome[i] = end.termination(j)
             steps[i] = t + 1
         keep = torch.nonzero(~done)[:, 0]
         active, x, obs = active[keep], nxt[keep], obs_next[keep]

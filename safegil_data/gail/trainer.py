@@ -107,15 +107,14 @@ class TaskEpisodes:
         ``self.obs`` is then the observation the next step acts on (a restarted episode's first)."""
         nxt = self.plant.step(self.x, self.system.clip_control(u).to(self.x.dtype), self.rows)  # (B, nx)
         obs_next, margin = self.plant.sense(nxt, self.batch, self.goals, self.rows)
-        collided = (margin <= 0).cpu()
-        succeeded = self.system.success(nxt, self.goals).cpu() & ~collided
         self.t += 1
+        end = self.system.step_end(nxt, margin, self.goals, self.t.to(margin.device), self.max_steps)
+        collided, done = end.collided.cpu(), end.done.cpu()
         terminated = collided  # no value after a failure; the goal and the timeout bootstrap (see the module doc)
-        done = collided | succeeded | (self.t >= self.max_steps)
         self.x, self.obs = nxt, obs_next
         ended = torch.nonzero(done)[:, 0].tolist()
         for i in ended:
-            self.finished["collision" if collided[i] else "success" if succeeded[i] else "timeout"] += 1
+            self.finished[end.termination(i)] += 1
             self.scenes[i] = self.system.sample_scene(self.rng)
         if ended:
             self._rebuild()

@@ -60,6 +60,19 @@ class Preset:
         return asdict(self)
 
 
+@dataclass(frozen=True)
+class StepEnd:
+    """How a step ended each of A episodes: a collision first, then the goal, then the step budget."""
+
+    collided: torch.Tensor  # (A,) bool: l(x) <= 0
+    succeeded: torch.Tensor  # (A,) bool: at the goal without colliding
+    done: torch.Tensor  # (A,) bool: collided, succeeded, or out of steps
+
+    def termination(self, j: int) -> str:
+        """collision, success or timeout of episode ``j`` (one that is done)."""
+        return "collision" if self.collided[j] else "success" if self.succeeded[j] else "timeout"
+
+
 class TaskSystem(System):
     """A System with a task: scene distribution, start states, success, policy observation and expert cost."""
 
@@ -147,6 +160,14 @@ class TaskSystem(System):
     @abstractmethod
     def success(self, x: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
         """x (B, nx), goals (B, 2) -> (B,) bool."""
+
+    def step_end(self, x: torch.Tensor, margin: torch.Tensor, goals: torch.Tensor, steps_done, max_steps: int
+                 ) -> StepEnd:
+        """The one rule of collection, evaluation and GAIL's episodes: x (A, nx) after a step, its margin (A,),
+        goals (A, 2); ``steps_done``: steps taken so far (an int, or (A,) per episode)."""
+        collided = margin <= 0
+        succeeded = self.success(x, goals) & ~collided
+        return StepEnd(collided, succeeded, collided | succeeded | (steps_done >= max_steps))
 
     @abstractmethod
     def observe(self, x: torch.Tensor, scenes: SceneBatch, goals: torch.Tensor) -> torch.Tensor:
