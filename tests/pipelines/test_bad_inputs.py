@@ -234,6 +234,10 @@ CASES = [
     (["bench", "write", "--out", "OUT", "--frames", "0"], "frames=0"),
     (["bench", "train", "--out", "OUT", "--batches", "0"], "batches=(0,)"),
     (["bench", "train", "--out", "OUT", "--episodes", "0"], "episodes=0"),
+    (["bench", "scale", "--out", "OUT", "--workers", "0"], "workers=(0,)"),
+    (["bench", "scale", "--out", "OUT", "--samples", "0"], "num_samples=0"),
+    (["bench", "scale", "--out", "OUT", "--system", "unicycle"], "'mujoco' is not offered by system 'unicycle'"),
+    (["bench", "scale", "--out", "OUT", "--system", "nope"], "unknown system 'nope'"),
     # verify and view
     (["verify", "dubins", "--out", "OUT", "--n-states", "0"], "n_states=0"),
     (["verify", "dubins", "--out", "OUT", "--scene", "{X}/empty.json"], "has no obstacles"),
