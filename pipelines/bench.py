@@ -591,3 +591,74 @@ def scale_command(
     path = run_scale(config)
     typer.echo(format_scale_table(json.loads((path / "bench_scale.json").read_text())["rows"]))
     typer.echo(f"wrote {path}/bench_scale.json")
+
+
+
+@dataclass(frozen=True)
+class QuadrupedBenchConfig:
+    out_dir: Path
+    robots: int = 100  # for the fall rate under random command switching
+    seconds: float = 40.0  # per robot
+    seed: int = 0
+    overwrite: bool = False
+
+    def __post_init__(self) -> None:
+        if self.robots < 1 or not self.seconds > 0:
+            raise SafegilError(f"robots={self.robots} must be >= 1 and seconds={self.seconds} > 0")
+
+
+def run_quadruped(config: QuadrupedBenchConfig) -> Path:
+    """The Go1-class trot: commanded vs achieved (v, omega) over a grid of the command box (steady part), and the
+    fall rate under random command switching every U(0.2, 1) s."""
+    from safegil_data.quadruped import model as quadruped
+    from safegil_data.quadruped.trot import COMMAND_RATE_HZ, random_switching, simulate
+
+    grid = np.array([(v, w) for v in (-0.5, 0.0, 0.5, 1.0, 1.5) for w in (-1.0, 0.0, 1.0)])  # (15, 2)
+    with staged_output(config.out_dir, overwrite=config.overwrite) as stage:
+        with progress_bar("quadruped: tracking grid, then random switching", total=None):
+            start = time.perf_counter()
+            tracked = simulate(lambda t, prev: grid * (t >= 0.5), robots=len(grid), seconds=6.0)
+            steady = tracked["velocity"][tracked["t"] > 3.0].mean(axis=0)  # (15, 2) after ramp and settling
+            switching = simulate(random_switching(np.random.default_rng(config.seed), config.robots),
+                                 robots=config.robots, seconds=config.seconds)
+            seconds = time.perf_counter() - start
+        rows = [{"command": [float(a), float(b)], "achieved": [float(c), float(d)], "fell": bool(f)}
+                for (a, b), (c, d), f in zip(grid, steady, tracked["fallen"], strict=True)]
+        report = {"tracking": rows, "falls": int(switching["fallen"].sum()), "robots": config.robots,
+                  "robot_seconds": config.robots * config.seconds,
+                  "fall_rate": float(switching["fallen"].mean()),
+                  "physics": {"timestep_s": quadruped.PHYSICS_DT_S, "command_rate_hz": COMMAND_RATE_HZ,
+                              "substeps_per_command": round(1 / (COMMAND_RATE_HZ * quadruped.PHYSICS_DT_S)),
+                              "integrator": "implicitfast", "contacts": "feet (2 cm spheres) on a plane, condim 3",
+                              "joint_pd": [quadruped.KP_N_M_RAD, quadruped.KV_N_M_S_RAD]},
+                  "wall_s": seconds, "config": to_jsonable(config)}
+        write_json(stage / "bench_quadruped.json", report)
+        (stage / "bench_quadruped.md").write_text(format_quadruped_table(report) + "\n")
+    return config.out_dir
+
+
+def format_quadruped_table(report: dict) -> str:
+    lines = ["| commanded v (m/s) | commanded ω (rad/s) | achieved v | achieved ω | fell |",
+             "|---:|---:|---:|---:|---|"]
+    for r in report["tracking"]:
+        lines.append(f"| {r['command'][0]:+.1f} | {r['command'][1]:+.1f} | {r['achieved'][0]:+.2f} | "
+                     f"{r['achieved'][1]:+.2f} | {'yes' if r['fell'] else 'no'} |")
+    lines.append(f"\nRandom command switching: {report['falls']} of {report['robots']} robots fell in "
+                 f"{report['robot_seconds']:,.0f} robot-seconds.")
+    return "\n".join(lines)
+
+
+@cli.command("quadruped")
+@one_line_errors
+def quadruped_command(
+    out: Annotated[Path, typer.Option("--out", help="Output directory (bench_quadruped.json, .md).")],
+    robots: Annotated[int, typer.Option(help="Robots under random command switching.")] = 100,
+    seconds: Annotated[float, typer.Option(help="Seconds per robot.")] = 40.0,
+    seed: Annotated[int, typer.Option(help="Seed of the random commands.")] = 0,
+    overwrite: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
+) -> None:
+    """The Go1-class quadruped's trot: command tracking over the box and the fall rate under random switching."""
+    path = run_quadruped(QuadrupedBenchConfig(out_dir=out, robots=robots, seconds=seconds, seed=seed,
+                                              overwrite=overwrite))
+    typer.echo(format_quadruped_table(json.loads((path / "bench_quadruped.json").read_text())))
+    typer.echo(f"wrote {path}/bench_quadruped.json")
