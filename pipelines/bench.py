@@ -504,6 +504,7 @@ class ScaleBenchConfig:
         for name in ("num_samples", "horizon", "top_k"):
             if getattr(self, name) is not None and getattr(self, name) < 1:
                 raise SafegilError(f"{name}={getattr(self, name)} must be >= 1")
+        self.collection()  # the system, its full-order world and N, H, K, before any cluster starts
 
     def collection(self):
         """The measured collection: MPC-SafeGIL with the adversary (and the episodes) in the full-order world."""
@@ -551,7 +552,8 @@ def run_scale(config: ScaleBenchConfig) -> Path:
                 advance(1)
         for row in rows:
             row["speedup"] = row["episodes_per_s"] / rows[0]["episodes_per_s"]
-        write_json(stage / "bench_scale.json", {"rows": rows, "config": to_jsonable(config)})
+        write_json(stage / "bench_scale.json", {"rows": rows, "config": to_jsonable(config),
+                                                "adversary": collection.adversary.to_dict()})
         (stage / "bench_scale.md").write_text(format_scale_table(rows) + "\n")
     return config.out_dir
 
@@ -587,7 +589,6 @@ def scale_command(
     config = ScaleBenchConfig(out_dir=out, workers=int_list("--workers", workers), system=system, episodes=episodes,
                               batch_size=batch_size, num_samples=samples, horizon=horizon, top_k=top_k,
                               overwrite=overwrite)
-    config.collection()  # names and settings checked before any cluster starts
     path = run_scale(config)
     typer.echo(format_scale_table(json.loads((path / "bench_scale.json").read_text())["rows"]))
     typer.echo(f"wrote {path}/bench_scale.json")

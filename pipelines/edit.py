@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import json
 import shlex
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated
@@ -25,8 +26,6 @@ from safegil_data.errors import SafegilError, check_repo_id
 from safegil_data.outputs import check_not_overlapping, staged_output
 
 ORIGIN_COLUMNS = ("method", "source_repo_id", "source_episode")  # added by a merge (kept when already there)
-# A column some sources lack gets this value in a merge; any other missing column is an error.
-MISSING_COLUMN = {"noise_covariance": "null"}  # DART's per-episode covariance, JSON
 
 
 def episode_selection(text: str, total: int) -> tuple[int, ...]:
@@ -44,7 +43,7 @@ def episode_selection(text: str, total: int) -> tuple[int, ...]:
             raise SafegilError(f"--episodes={text!r}: {part.strip()!r} must lie in 0:{total} (the dataset has "
                                f"{total} episodes) with start < stop")
         chosen.extend(range(first, stop))
-    repeated = sorted({i for i in chosen if chosen.count(i) > 1})
+    repeated = [i for i, n in Counter(chosen).items() if n > 1]
     if repeated:
         raise SafegilError(f"--episodes={text!r} selects episode {repeated[0]} more than once")
     return tuple(chosen)
@@ -54,6 +53,14 @@ def episode_selection(text: str, total: int) -> tuple[int, ...]:
 class Source:
     dataset: Path  # a dataset made by `safegil collect` (or `safegil edit`)
     episodes: tuple[int, ...] | None = None  # in this order; None = every episode
+
+    def __post_init__(self) -> None:
+        if self.episodes is not None:
+            if not self.episodes:
+                raise SafegilError(f"no episodes selected from {str(self.dataset)!r}")
+            repeated = [i for i, n in Counter(self.episodes).items() if n > 1]
+            if repeated:
+                raise SafegilError(f"episode {repeated[0]} of {str(self.dataset)!r} is selected more than once")
 
 
 @dataclass(frozen=True)
@@ -119,30 +126,33 @@ def run(config: EditConfig) -> Path:
     saved = [safegil_config(s.dataset) for s in config.sources]
     selections = config.selections()
     methods = [s["config"]["method"] for s in saved]
-    rows = _episodes(config, selections, saved, methods, read_episodes)
-    episode_methods = list(dict.fromkeys(m["safegil/method"] for _, m in rows)) if "safegil/method" in rows[0][1] \
-        else methods[:1]
-    method = "+".join(episode_methods)  # one method, or the episodes' methods in order of appearance
-    episodes = len(rows)
-    repo_id = config.repo_id or saved[0]["repo_id"]
-    origins = [{"dataset": str(s.dataset.resolve()), "repo_id": c["repo_id"], "method": m,
-                "seed": c["config"].get("seed"), "episodes": list(sel), "edit": c.get("edit")}
-               for s, c, m, sel in zip(config.sources, saved, methods, selections, strict=True)]
-    edit = {"operation": config.operation, "sources": origins, "methods": episode_methods,
-            # the collection whose hyperparameters the card shows: the first source's, through any earlier edits
-            "card_config": saved[0].get("edit", {}).get("card_config", saved[0]["config"])}
     first = saved[0]
-    on_policy_settings = {method_info(m).settings for m in methods} - {None}
-    d_bars = {s.get("d_bar_max_fraction") for s in saved}
-    recorded = {**{k: v for k, v in first.items() if k not in on_policy_settings}, "repo_id": repo_id,
-                "config": {**first["config"], "method": method, "episodes": episodes,
-                           "seed": first["config"]["seed"] if len({o["seed"] for o in origins}) == 1 else None},
-                "d_bar_max_fraction": d_bars.pop() if len(d_bars) == 1 else None, "edit": edit}
-    # The card's hyperparameters are the first source's own collection (as `safegil collect` resolves it).
-    shown = CollectionConfig.from_recorded({**edit["card_config"], "episodes": episodes})
+    repo_id = config.repo_id or first["repo_id"]
+    # the collection whose hyperparameters the card shows: the first source's, through any earlier edits. Rebuilt
+    # for its system and presets only: where its files were and which device it ran on do not matter here.
+    card_config = (first.get("edit") or {}).get("card_config", first["config"])
+    shown = CollectionConfig.from_recorded({**card_config, "episodes": 1, "device": "cpu", "scene": None})
     resolved, system = shown.resolved(), shown.make_system()
     with staged_output(config.out_dir, overwrite=config.overwrite, create=False,
                        inputs=[s.dataset for s in config.sources]) as root:
+        rows = _episodes(config, selections, saved, methods, read_episodes)
+        episode_methods = list(dict.fromkeys(m["safegil/method"] for _, m in rows)) \
+            if "safegil/method" in rows[0][1] else methods[:1]
+        origins = [{"dataset": str(s.dataset.resolve()), "repo_id": c["repo_id"], "method": m,
+                    "seed": c["config"].get("seed"), "episodes": list(sel), "edit": c.get("edit")}
+                   for s, c, m, sel in zip(config.sources, saved, methods, selections, strict=True)]
+        edit = {"operation": config.operation, "sources": origins, "methods": episode_methods,
+                "card_config": card_config}
+        if config.operation == "subset" and "safegil/source_episode" not in rows[0][1]:
+            # where each episode was collected, through earlier subsets (a merge stores it per episode instead)
+            edit["origin"] = {"repo_id": _origin(first, selections[0][0])[0],
+                              "episodes": [_origin(first, i)[1] for i in selections[0]]}
+        on_policy_settings = {method_info(m).settings for m in methods} - {None}
+        d_bars = {s.get("d_bar_max_fraction") for s in saved}
+        recorded = {**{k: v for k, v in first.items() if k not in on_policy_settings}, "repo_id": repo_id,
+                    "config": {**first["config"], "method": "+".join(episode_methods), "episodes": len(rows),
+                               "seed": first["config"]["seed"] if len({o["seed"] for o in origins}) == 1 else None},
+                    "d_bar_max_fraction": d_bars.pop() if len(d_bars) == 1 else None, "edit": edit}
         content = hashlib.sha256(json.dumps(edit, sort_keys=True).encode()).hexdigest()[:12]
         output = DatasetOutput(root, repo_id, system, first["task"],
                                recording_id=f"{repo_id}-{content}" if config.record else None)
@@ -157,15 +167,24 @@ def run(config: EditConfig) -> Path:
     return config.out_dir
 
 
+def _origin(saved: dict, index: int) -> tuple[str, int]:
+    """(repo id, episode) where episode ``index`` of a dataset was collected, through the subsets it came from."""
+    origin = (saved.get("edit") or {}).get("origin")
+    return (origin["repo_id"], origin["episodes"][index]) if origin else (saved["repo_id"], index)
+
+
 def _episodes(config: EditConfig, selections, saved, methods, read_episodes):
     """(episode, its safegil/* columns) in the output's order; a merge adds where each came from and gives every
     episode the same columns."""
+    from safegil_data.dataset import OPTIONAL_EPISODE_COLUMNS
+
     merge = config.operation == "merge"
     rows, owners = [], []
     for source, selection, recorded, method in zip(config.sources, selections, saved, methods, strict=True):
         for episode, metadata in read_episodes(source.dataset, selection):
             if merge:
-                origin = {"method": method, "source_repo_id": recorded["repo_id"], "source_episode": episode.index}
+                repo, index = _origin(recorded, episode.index)
+                origin = {"method": method, "source_repo_id": repo, "source_episode": index}
                 for key in ORIGIN_COLUMNS:
                     metadata.setdefault(f"safegil/{key}", origin[key])
             rows.append((episode, metadata))
@@ -174,10 +193,10 @@ def _episodes(config: EditConfig, selections, saved, methods, read_episodes):
     for (_, metadata), owner in zip(rows, owners, strict=True):
         for key in columns:
             if key not in metadata:
-                if key.removeprefix("safegil/") not in MISSING_COLUMN:
+                if key not in OPTIONAL_EPISODE_COLUMNS:
                     raise SafegilError(f"cannot merge: {str(owner)!r} has no per-episode column {key!r} that "
                                        "another source has")
-                metadata[key] = MISSING_COLUMN[key.removeprefix("safegil/")]
+                metadata[key] = OPTIONAL_EPISODE_COLUMNS[key]
     return [(episode, {key: metadata[key] for key in columns}) for episode, metadata in rows]
 
 

@@ -21,19 +21,21 @@ def write_card(root: Path, repo_id: str, system: TaskSystem, resolved, summary: 
     uses_adversary = injector is not None and injector.uses_adversary
     methods = edit["methods"] if edit else [config.method]
     description = info.description if methods == [config.method] else \
-        f"demonstrations merged from {len(edit['sources'])} datasets ({', '.join(methods)})"
+        f"demonstrations collected with {', '.join(methods)}"
     tags = list(dict.fromkeys(["LeRobot", "safegil", "mpc-safegil", "imitation-learning", "safety", system.name,
                                *methods]))  # each once: the method may be mpc-safegil itself
     front = "\n".join([
         "---", "license: apache-2.0", "task_categories:", "- robotics", "tags:", *(f"- {t}" for t in tags),
         "configs:", "- config_name: default", "  data_files: data/*/*.parquet", "---"])
+    scene = edit["card_config"].get("scene") if edit else config.scene  # an edit's card config has no files
     hyper = {
-        "system": system.name, "method": "+".join(methods), "episodes": config.episodes, "seed": config.seed,
+        "system": system.name, "method": "+".join(methods),
+        "episodes": summary["episodes"] if edit else config.episodes, "seed": config.seed,
         "d_bar_max_fraction_of_u_bar": resolved.d_bar_max_fraction,
         "adversary_mppi": resolved.adversary.to_dict() if uses_adversary else None,
         **({"adversary_dynamics": config.adversary_dynamics} if uses_adversary else {}),
         "expert_mpc": resolved.expert.__dict__, "max_steps": resolved.max_steps, "dynamics": config.dynamics,
-        "scene": "fixed: " + str(config.scene) if config.scene else "sampled per episode",
+        "scene": "fixed: " + str(scene) if scene else "sampled per episode",
         **({"track": system.describe()["track"]} if system.track_bound else {}),
     }
     obs_names = ", ".join(system.observation_names[:3]) + ", ..."
@@ -95,10 +97,10 @@ def _edit_section(edit: dict) -> str:
                       for s in edit["sources"])
     merged = ("; each episode's `safegil/method`, `safegil/source_repo_id` and `safegil/source_episode` say where it "
               "came from") if edit["operation"] == "merge" else ""
-    whose = "the first source's" if edit["operation"] == "merge" else "the source's"
     return f"""## Made with `safegil edit {edit['operation']}`
 
-The hyperparameters above are {whose}; each source's own are in `safegil/config.json` (`edit`){merged}.
+The hyperparameters above are those of the collection the first episode came from (through any earlier edits);
+each source's own are in `safegil/config.json` (`edit`){merged}.
 
 | source | method | seed | episodes |
 |---|---|---|---|

@@ -83,6 +83,10 @@ def state_only_fast_path(features: dict) -> Iterator[None]:
         writer.embed_images, arrow_dataset.generate_fingerprint = originals
 
 
+# Columns only some methods' episodes have, and what a merge stores for the other episodes (JSON null).
+OPTIONAL_EPISODE_COLUMNS = {f"{EPISODE_PREFIX}noise_covariance": "null"}
+
+
 def episode_metadata(episode: Episode) -> dict:
     """The extra per-episode columns (one schema for every episode)."""
     return {
@@ -177,6 +181,7 @@ def sort_stats_keys(root: Path) -> None:
         with open(path, "w", encoding="utf-8") as f:
             json.dump(stats, f, indent=4, ensure_ascii=False, sort_keys=True)
 
+
 class DatasetOutput:
     """What a stage writes for a sequence of episodes, kept in step: the LeRobot dataset, its Rerun recording
     (``recording_id`` None: none) and the summary counts; ``finish`` adds config.json, summary.json and the card."""
@@ -247,7 +252,7 @@ def read_episode_metadata(root: str | Path):
     if missing:
         raise SafegilError(f"dataset {str(root)!r} lacks the per-episode safegil metadata "
                            f"({', '.join(EPISODE_PREFIX + c for c in missing)} in meta/episodes): lerobot's editing "
-                           "tools drop it; `safegil edit` subsets and merges and keeps it")
+                           "tools drop it (subset or merge with `safegil edit`, from datasets that still have it)")
     keep = ["episode_index", "length"] + [c for c in frame.columns if c.startswith(EPISODE_PREFIX)]
     out = frame[keep].rename(columns=lambda c: c.removeprefix(EPISODE_PREFIX))
     for column in ("obstacles", "scene", "final_state"):

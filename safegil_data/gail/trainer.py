@@ -108,8 +108,8 @@ class TaskEpisodes:
         nxt = self.plant.step(self.x, self.system.clip_control(u).to(self.x.dtype), self.rows)  # (B, nx)
         obs_next, margin = self.plant.sense(nxt, self.batch, self.goals, self.rows)
         self.t += 1
-        end = self.system.step_end(nxt, margin, self.goals, self.t.to(margin.device), self.max_steps)
-        collided, done = end.collided.cpu(), end.done.cpu()
+        end = self.system.step_end(nxt, margin, self.goals, self.t.to(margin.device), self.max_steps).cpu()
+        collided, done = end.collided, end.done
         terminated = collided  # no value after a failure; the goal and the timeout bootstrap (see the module doc)
         self.x, self.obs = nxt, obs_next
         ended = torch.nonzero(done)[:, 0].tolist()

@@ -68,6 +68,9 @@ class StepEnd:
     succeeded: torch.Tensor  # (A,) bool: at the goal without colliding
     done: torch.Tensor  # (A,) bool: collided, succeeded, or out of steps
 
+    def cpu(self) -> StepEnd:
+        return StepEnd(self.collided.cpu(), self.succeeded.cpu(), self.done.cpu())
+
     def termination(self, j: int) -> str:
         """collision, success or timeout of episode ``j`` (one that is done)."""
         return "collision" if self.collided[j] else "success" if self.succeeded[j] else "timeout"

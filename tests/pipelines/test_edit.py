@@ -2,6 +2,7 @@
 
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -77,7 +78,7 @@ def test_a_merge_keeps_every_episode_and_where_it_came_from(made, tmp_path):
     stats = json.loads((tmp_path / "merged" / "meta" / "stats.json").read_text())  # strict JSON, over all frames
     assert stats["action"]["count"] == [len(frames)]
     card = (tmp_path / "merged" / "README.md").read_text()
-    assert "- gaussian" in card and "- mpc-safegil" in card and "merged from 2 datasets" in card
+    assert "- gaussian" in card and "- mpc-safegil" in card and "collected with mpc-safegil, gaussian" in card
     provenance = data_provenance(tmp_path / "merged")
     assert provenance["method"] == "mpc-safegil+gaussian" and provenance["demonstrations"] == 7
     # inspect and train read it as any collected dataset
@@ -105,3 +106,38 @@ def test_a_column_only_some_sources_have_is_filled_for_the_others(made, tmp_path
     _invoke("edit", "merge", made / "guided", dart_like, "--out", tmp_path / "merged", "--no-record")
     merged = read_episode_metadata(tmp_path / "merged")
     assert merged["noise_covariance"].map(json.loads).tolist() == [None] * 4 + [[[0.01, 0.0], [0.0, 0.02]]] * 3
+
+
+def test_a_merge_of_a_subset_names_where_each_episode_was_collected(made, tmp_path):
+    _invoke("edit", "subset", made / "guided", "--episodes", "2,3", "--out", tmp_path / "sub", "--no-record")
+    _invoke("edit", "merge", tmp_path / "sub", made / "noise", "--out", tmp_path / "merged", "--no-record")
+    merged = read_episode_metadata(tmp_path / "merged")
+    assert merged["source_repo_id"].tolist()[:2] == ["local/unicycle_mpc_safegil"] * 2
+    assert merged["source_episode"].tolist() == [2, 3, 0, 1, 2]  # the collection's indices, not the subset's
+    # a subset of that merge describes the methods it holds, not a count of merged datasets
+    _invoke("edit", "subset", tmp_path / "merged", "--episodes", "4,0", "--out", tmp_path / "again", "--no-record")
+    card = (tmp_path / "again" / "README.md").read_text()
+    assert "collected with gaussian, mpc-safegil" in card and "merged from" not in card
+
+
+def test_an_on_policy_dataset_from_another_device_is_edited_and_counted_by_episode(made, tmp_path):
+    rounds = tmp_path / "rounds"  # what a DAgger collection records: episodes per round, and the rounds
+    shutil.copytree(made / "guided", rounds)
+    path = rounds / "safegil" / "config.json"
+    recorded = json.loads(path.read_text())
+    recorded["config"].update(method="dagger", device="cuda")
+    recorded["dagger"] = {"rounds": 3, "beta": 0.5, "train_steps": 10, "hidden_dims": [8], "train_seed": 0}
+    path.write_text(json.dumps(recorded))
+    assert data_provenance(rounds)["demonstrations"] == 12  # 4 episodes per round x 3 rounds
+    _invoke("edit", "subset", rounds, "--episodes", "0:2", "--out", tmp_path / "sub", "--no-record")
+    assert data_provenance(tmp_path / "sub")["demonstrations"] == 2
+
+
+def test_a_selection_must_name_each_episode_once():
+    from pipelines.edit import Source
+    from safegil_data.errors import SafegilError
+
+    with pytest.raises(SafegilError, match="no episodes selected"):
+        Source(Path("d"), ())
+    with pytest.raises(SafegilError, match="episode 1 of 'd' is selected more than once"):
+        Source(Path("d"), (1, 2, 1))
