@@ -122,6 +122,7 @@ def run(config: EditConfig) -> Path:
     from safegil_data.collection import CollectionConfig
     from safegil_data.dataset import DatasetOutput, read_episodes
     from safegil_data.methods import method_info
+    from safegil_data.progress import progress_bar
 
     saved = [safegil_config(s.dataset) for s in config.sources]
     selections = config.selections()
@@ -158,9 +159,11 @@ def run(config: EditConfig) -> Path:
                                recording_id=f"{repo_id}-{content}" if config.record else None)
         output.summary["edit"] = config.operation
         try:
-            for episode, metadata in rows:
-                episode.index = output.summary["episodes"]
-                output.add(episode, metadata)
+            with progress_bar(f"edit {config.operation}", total=len(rows), unit="episodes") as advance:
+                for episode, metadata in rows:
+                    episode.index = output.summary["episodes"]
+                    output.add(episode, metadata)
+                    advance(1)
         finally:
             output.close()
         output.finish(recorded, resolved, edit=edit)
