@@ -107,8 +107,8 @@ class EditConfig:
 
     def selections(self) -> list[tuple[int, ...]]:
         out = []
-        for source in self.sources:
-            total = check_dataset(source.dataset)["total_episodes"]
+        for source in self.sources:  # every file was checked in __post_init__: the episode count is enough here
+            total = json.loads((source.dataset / "meta" / "info.json").read_text())["total_episodes"]
             out.append(tuple(range(total)) if source.episodes is None else source.episodes)
         return out
 
@@ -120,7 +120,7 @@ def _short(value) -> str:
 
 def run(config: EditConfig) -> Path:
     from safegil_data.collection import CollectionConfig
-    from safegil_data.dataset import DatasetOutput, read_episodes
+    from safegil_data.dataset import DatasetOutput
     from safegil_data.methods import method_info
     from safegil_data.progress import progress_bar
 
@@ -136,7 +136,7 @@ def run(config: EditConfig) -> Path:
     resolved, system = shown.resolved(), shown.make_system()
     with staged_output(config.out_dir, overwrite=config.overwrite, create=False,
                        inputs=[s.dataset for s in config.sources]) as root:
-        rows = _episodes(config, selections, saved, methods, read_episodes)
+        rows = _episodes(config, selections, saved, methods)
         episode_methods = list(dict.fromkeys(m["safegil/method"] for _, m in rows)) \
             if "safegil/method" in rows[0][1] else methods[:1]
         origins = [{"dataset": str(s.dataset.resolve()), "repo_id": c["repo_id"], "method": m,
@@ -176,10 +176,10 @@ def _origin(saved: dict, index: int) -> tuple[str, int]:
     return (origin["repo_id"], origin["episodes"][index]) if origin else (saved["repo_id"], index)
 
 
-def _episodes(config: EditConfig, selections, saved, methods, read_episodes):
+def _episodes(config: EditConfig, selections, saved, methods):
     """(episode, its safegil/* columns) in the output's order; a merge adds where each came from and gives every
     episode the same columns."""
-    from safegil_data.dataset import OPTIONAL_EPISODE_COLUMNS
+    from safegil_data.dataset import OPTIONAL_EPISODE_COLUMNS, read_episodes
 
     merge = config.operation == "merge"
     rows, owners = [], []

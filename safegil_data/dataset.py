@@ -240,8 +240,8 @@ def write_episodes(root: Path, repo_id: str, system: TaskSystem, task: str, epis
     return root
 
 
-def read_episode_metadata(root: str | Path):
-    """One row per episode: index, length, and the safegil columns (seed, termination, obstacles, ...)."""
+def _episode_table(root: str | Path):
+    """meta/episodes as stored (lerobot's columns and the safegil/* ones), once it is known to hold the latter."""
     import pandas as pd
 
     files = sorted(Path(root, "meta", "episodes").glob("*/*.parquet"))
@@ -253,6 +253,12 @@ def read_episode_metadata(root: str | Path):
         raise SafegilError(f"dataset {str(root)!r} lacks the per-episode safegil metadata "
                            f"({', '.join(EPISODE_PREFIX + c for c in missing)} in meta/episodes): lerobot's editing "
                            "tools drop it (subset or merge with `safegil edit`, from datasets that still have it)")
+    return frame
+
+
+def read_episode_metadata(root: str | Path):
+    """One row per episode: index, length, and the safegil columns (seed, termination, obstacles, ...)."""
+    frame = _episode_table(root)
     keep = ["episode_index", "length"] + [c for c in frame.columns if c.startswith(EPISODE_PREFIX)]
     out = frame[keep].rename(columns=lambda c: c.removeprefix(EPISODE_PREFIX))
     for column in ("obstacles", "scene", "final_state"):
@@ -263,14 +269,10 @@ def read_episode_metadata(root: str | Path):
 def read_episodes(root: str | Path, indices: Iterable[int] | None = None) -> Iterator[tuple[Episode, dict]]:
     """The stored episodes (all, or ``indices`` in that order) as ``Episode`` objects, each with its ``safegil/*``
     columns exactly as stored; what ``DatasetWriter.add(episode, metadata)`` writes back unchanged."""
-    import pandas as pd
-
     from safegil_data.scenes import Scene
 
     root = Path(root)
-    read_episode_metadata(root)  # a clear error when the safegil columns are gone
-    files = sorted(Path(root, "meta", "episodes").glob("*/*.parquet"))
-    rows = pd.concat([pd.read_parquet(f) for f in files], ignore_index=True).set_index("episode_index")
+    rows = _episode_table(root).set_index("episode_index")
     frames = read_frames(root)
     wanted = list(rows.index) if indices is None else list(indices)
     by_episode = {k: v for k, v in frames[frames["episode_index"].isin(wanted)].groupby("episode_index")}
