@@ -371,22 +371,24 @@ class TrainBenchConfig:
     episodes: int = 80  # quadrotor demonstrations in the benchmark dataset (the paper's count)
     fast_steps: int = 1000  # optimizer steps timed on the fast path (each measurement)
     default_frames: int = 8192  # lerobot's default path is timed over this many frames (steps = frames / batch)
+    repeats: int = 3  # each rate is the best of this many measurements (the machine's speed drifts)
     seed: int = 0
     overwrite: bool = False
 
     def __post_init__(self) -> None:
         if not self.batches or min(self.batches) < 1:
             raise SafegilError(f"batches={self.batches} must be one or more sizes >= 1")
-        if self.episodes < 1 or self.fast_steps < 1 or self.default_frames < 1:
-            raise SafegilError(f"episodes={self.episodes}, fast_steps={self.fast_steps} and default_frames="
-                               f"{self.default_frames} must be >= 1")
+        if min(self.episodes, self.fast_steps, self.default_frames, self.repeats) < 1:
+            raise SafegilError(f"episodes={self.episodes}, fast_steps={self.fast_steps}, default_frames="
+                               f"{self.default_frames} and repeats={self.repeats} must be >= 1")
 
 
 def run_train(config: TrainBenchConfig) -> Path:
     """Optimizer steps/s of lerobot's training loop on a quadrotor dataset: the fast data path vs the default.
 
     Each rate is (steps_long - steps_short) / (seconds_long - seconds_short) of two whole `train` runs, so
-    the set-up both share (dataset load, policy, checkpoint writing) cancels out.
+    the set-up both share (dataset load, policy, checkpoint writing) cancels out; the two paths are measured in
+    turn, ``repeats`` times, and each keeps its best rate (a slower run is the machine, not the path).
     """
     from pipelines import collect as collect_stage
     from pipelines import train as train_stage
@@ -407,17 +409,21 @@ def run_train(config: TrainBenchConfig) -> Path:
             collection=CollectionConfig("quadrotor", "none", config.episodes, seed=config.seed)))
         seconds(stage, "warm-up", 2, 64, True)  # first-call imports and allocations are nobody's step time
         rows = []
-        with progress_bar("bench train", 2 * len(config.batches), "measurements") as advance:
+        with progress_bar("bench train", 2 * len(config.batches) * config.repeats, "measurements") as advance:
             for batch in config.batches:
-                rate = {}
-                for fast, steps in ((True, config.fast_steps), (False, max(4, config.default_frames // batch))):
-                    short = max(1, steps // 10)
-                    t_short = seconds(stage, "short", short, batch, fast)
-                    t_long = seconds(stage, "long", short + steps, batch, fast)
-                    rate[fast] = steps / max(t_long - t_short, 1e-9)
-                    advance(1)
-                rows.append({"batch": batch, "safegil_steps_per_s": rate[True],
-                             "lerobot_default_steps_per_s": rate[False], "speedup": rate[True] / rate[False]})
+                rates: dict[bool, list[float]] = {True: [], False: []}
+                for _ in range(config.repeats):
+                    for fast, steps in ((True, config.fast_steps), (False, max(4, config.default_frames // batch))):
+                        short = max(1, steps // 10)
+                        t_short = seconds(stage, "short", short, batch, fast)
+                        t_long = seconds(stage, "long", short + steps, batch, fast)
+                        rates[fast].append(steps / max(t_long - t_short, 1e-9))
+                        advance(1)
+                best = {fast: max(measured) for fast, measured in rates.items()}
+                rows.append({"batch": batch, "safegil_steps_per_s": best[True],
+                             "lerobot_default_steps_per_s": best[False], "speedup": best[True] / best[False],
+                             "safegil_measured_steps_per_s": rates[True],
+                             "lerobot_default_measured_steps_per_s": rates[False]})
         shutil.rmtree(stage / "dataset")
         shutil.rmtree(stage / "runs", ignore_errors=True)
         write_json(stage / "bench_train.json", {"rows": rows, "config": to_jsonable(config),
@@ -433,11 +439,12 @@ def train_command(
     batches: Annotated[str, typer.Option(help="Batch sizes, comma-separated.")] = "64,256,1024",
     episodes: Annotated[int, typer.Option(help="Quadrotor demonstrations in the benchmark dataset.")] = 80,
     fast_steps: Annotated[int, typer.Option(help="Steps timed on the fast path per measurement.")] = 1000,
+    repeats: Annotated[int, typer.Option(help="Measurements per path and batch; each keeps its best.")] = 3,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
 ) -> None:
     """Training steps/s through lerobot's loop: safegil's in-memory batches vs lerobot's per-item loading."""
     path = run_train(TrainBenchConfig(out_dir=out, batches=int_list("--batches", batches), episodes=episodes,
-                                      fast_steps=fast_steps, overwrite=overwrite))
+                                      fast_steps=fast_steps, repeats=repeats, overwrite=overwrite))
     r = json.loads((path / "bench_train.json").read_text())
     typer.echo("| batch | safegil steps/s | lerobot default steps/s | speedup |\n|---:|---:|---:|---:|")
     for row in r["rows"]:

@@ -5,10 +5,23 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from lerobot.configs import NormalizationMode, PreTrainedConfig
-from lerobot.optim import AdamConfig
+from lerobot.optim import AdamConfig, OptimizerConfig
 from lerobot.utils.constants import ACTION, OBS_STATE
 
 from safegil_data.mlp import ACTIVATIONS
+
+
+@OptimizerConfig.register_subclass("safegil_adam")
+@dataclass
+class ForeachAdamConfig(AdamConfig):
+    """lerobot's Adam preset run as torch's multi-tensor (``foreach``) Adam.
+
+    On CPU torch picks the single-tensor Adam, a Python loop of about eight small operations per parameter; for
+    this MLP that loop is a fifth of a training step. The multi-tensor Adam does the same arithmetic in the same
+    order, a few operations over all parameters, so the weights are the same bit for bit (tested).
+    """
+
+    foreach: bool = True
 
 
 @PreTrainedConfig.register_subclass("safegil_mlp")
@@ -51,8 +64,8 @@ class SafegilMLPConfig(PreTrainedConfig):
     def reward_delta_indices(self) -> None:
         return None
 
-    def get_optimizer_preset(self) -> AdamConfig:
-        return AdamConfig(lr=self.optimizer_lr, weight_decay=self.optimizer_weight_decay)
+    def get_optimizer_preset(self) -> ForeachAdamConfig:
+        return ForeachAdamConfig(lr=self.optimizer_lr, weight_decay=self.optimizer_weight_decay)
 
     def get_scheduler_preset(self) -> None:
         return None

@@ -42,7 +42,8 @@ class SafegilMLPPolicy(PreTrainedPolicy):
         loss = F.mse_loss(self.net(batch[OBS_STATE]), batch[ACTION], reduction="none").mean(-1)  # (B,)
         if reduction == "none":
             return loss, {}
-        return loss.mean(), {"mse": loss.mean().item()}
+        mean = loss.mean()
+        return mean, {"mse": mean.item()}
 
     def _observation(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         obs = batch[OBS_STATE]

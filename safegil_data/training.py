@@ -14,6 +14,9 @@ checkpoints) exactly lerobot's is to hand it a prepared dataset:
   epoch's order in one vectorized pass (the same order).
 - :func:`lerobot_training_data` hands both to one ``train()`` call: it swaps lerobot's ``make_train_eval_datasets``
   and ``EpisodeAwareSampler`` in ``lerobot_train`` for that call only and restores them on every exit path.
+- With the data this fast, accelerate's own per-step overhead shows: it searches ``sys.path`` for two optional
+  packages (``lomo_optim``, ``deepspeed``) three times every step. The same block answers those checks from one
+  lookup each, and restores accelerate's functions on exit. The step itself is unchanged.
 
 The batch is the one lerobot's default path builds (every key, value and dtype; tested), so training from it gives
 bit-identical weights. Datasets with images, videos, language columns, delta windows or image transforms take
@@ -23,6 +26,7 @@ lerobot's default path unchanged.
 from __future__ import annotations
 
 import contextlib
+import functools
 from collections.abc import Iterator
 
 import numpy as np
@@ -33,6 +37,17 @@ from torch.utils.data._utils.collate import default_collate_fn_map
 
 class CollatedBatch(dict):
     """A batch that is already collated: ``default_collate`` passes it through."""
+
+
+class TaskStrings(list):
+    """A batch's task strings (a plain list to every reader) that moving to a device leaves as they are.
+
+    accelerate's ``send_to_device`` sends any object with a ``to`` method through it, and recurses into a plain
+    list element by element: for 256 strings, a quarter of a millisecond of every training step.
+    """
+
+    def to(self, *args, **kwargs) -> TaskStrings:
+        return self
 
 
 def _pass_through(batch: list[CollatedBatch], *, collate_fn_map=None) -> dict:
@@ -83,7 +98,8 @@ class InMemoryFrames(Dataset):
         # and dtypes by construction
         columns = dataset.hf_dataset[:]  # {column: [tensor per frame]}
         self.columns: dict[str, torch.Tensor] = {key: torch.stack(values) for key, values in columns.items()}
-        self.task_names = [str(name) for name in dataset.meta.tasks.index]  # task_index -> task
+        # task_index -> task, as an array so that a batch looks its tasks up in one indexing
+        self.task_names = np.array([str(name) for name in dataset.meta.tasks.index], dtype=object)
 
     def __len__(self) -> int:
         return len(self.wrapped)
@@ -97,21 +113,43 @@ class InMemoryFrames(Dataset):
         return self.wrapped[index]
 
     def __getitems__(self, indices: list[int]) -> list[CollatedBatch]:
-        rows = torch.as_tensor(indices, dtype=torch.long)  # (B,)
-        batch = CollatedBatch({key: column[rows] for key, column in self.columns.items()})  # each (B, ...)
-        batch["task"] = [self.task_names[i] for i in batch["task_index"].tolist()]
+        rows = torch.from_numpy(np.asarray(indices, dtype=np.int64))  # (B,); numpy reads a list of ints faster
+        batch = CollatedBatch({key: column.index_select(0, rows) for key, column in self.columns.items()})  # (B, ...)
+        batch["task"] = TaskStrings(self.task_names[batch["task_index"].numpy()].tolist())
         return [batch]
 
 
 @contextlib.contextmanager
+def _swapped(module, name: str, value) -> Iterator[None]:
+    original = getattr(module, name)
+    setattr(module, name, value)
+    try:
+        yield
+    finally:
+        setattr(module, name, original)
+
+
+def _per_step_package_checks():
+    """(module, name) of the package checks that accelerate repeats on every optimizer step: each is an
+    ``importlib`` search of ``sys.path`` (three a step, about a tenth of a millisecond each here)."""
+    import accelerate.accelerator
+    import accelerate.optimizer
+    import accelerate.utils.other
+
+    return ((accelerate.optimizer, "is_lomo_available"), (accelerate.accelerator, "is_lomo_available"),
+            (accelerate.utils.other, "is_deepspeed_available"))
+
+
+@contextlib.contextmanager
 def lerobot_training_data(fast: bool = True) -> Iterator[None]:
-    """Within the block, lerobot's ``train()`` trains on :class:`InMemoryFrames` where the dataset allows it."""
+    """Within the block, lerobot's ``train()`` trains on :class:`InMemoryFrames` where the dataset allows it, and
+    accelerate answers its per-step package checks from one lookup (no package is installed during a run)."""
     import lerobot.scripts.lerobot_train as lerobot_train
 
     if not fast:
         yield
         return
-    original, original_sampler = lerobot_train.make_train_eval_datasets, lerobot_train.EpisodeAwareSampler
+    original = lerobot_train.make_train_eval_datasets
 
     def prepared(cfg):
         train, held_out = original(cfg)
@@ -119,10 +157,9 @@ def lerobot_training_data(fast: bool = True) -> Iterator[None]:
             train = InMemoryFrames(train)
         return train, held_out
 
-    lerobot_train.make_train_eval_datasets = prepared
-    lerobot_train.EpisodeAwareSampler = _episode_aware_sampler_class()
-    try:
+    with contextlib.ExitStack() as stack:
+        stack.enter_context(_swapped(lerobot_train, "make_train_eval_datasets", prepared))
+        stack.enter_context(_swapped(lerobot_train, "EpisodeAwareSampler", _episode_aware_sampler_class()))
+        for module, name in _per_step_package_checks():
+            stack.enter_context(_swapped(module, name, functools.cache(getattr(module, name))))
         yield
-    finally:
-        lerobot_train.make_train_eval_datasets = original
-        lerobot_train.EpisodeAwareSampler = original_sampler

@@ -234,6 +234,7 @@ CASES = [
     (["bench", "write", "--out", "OUT", "--frames", "0"], "frames=0"),
     (["bench", "train", "--out", "OUT", "--batches", "0"], "batches=(0,)"),
     (["bench", "train", "--out", "OUT", "--episodes", "0"], "episodes=0"),
+    (["bench", "train", "--out", "OUT", "--repeats", "0"], "repeats=0"),
     (["bench", "scale", "--out", "OUT", "--workers", "0"], "workers=(0,)"),
     (["bench", "quadruped", "--out", "OUT", "--robots", "0"], "robots=0 must be >= 1"),
     (["bench", "scale", "--out", "OUT", "--samples", "0"], "num_samples=0"),

@@ -1,3 +1,4 @@
+import pytest
 import torch
 from lerobot.configs.types import FeatureType, PolicyFeature
 
@@ -56,3 +57,27 @@ def test_an_observation_of_another_system_is_a_clear_error():
     policy = make_policy()
     with pytest.raises(ValueError, match=r"system 'quadrotor'\) reads 10 observation values; the environment gives 58"):
         policy.select_action({"observation.state": torch.zeros(2, 58)})
+
+
+@pytest.mark.parametrize("weight_decay", [0.0, 0.01])
+def test_the_foreach_adam_preset_steps_bit_identically_to_torchs_single_tensor_adam(weight_decay):
+    from policies.configuration_safegil_mlp import ForeachAdamConfig
+
+    def trained(make_optimizer):
+        torch.manual_seed(0)
+        net = torch.nn.Sequential(torch.nn.Linear(10, 32), torch.nn.Tanh(), torch.nn.Linear(32, 2))
+        optimizer = make_optimizer(net.parameters())
+        data = torch.Generator().manual_seed(1)
+        for _ in range(30):
+            x, y = torch.randn(64, 10, generator=data), torch.randn(64, 2, generator=data)
+            torch.nn.functional.mse_loss(net(x), y).backward()
+            optimizer.step()
+            optimizer.zero_grad()
+        return [p.detach().clone() for p in net.parameters()]
+
+    preset = ForeachAdamConfig(lr=3e-3, weight_decay=weight_decay)
+    loop = trained(lambda p: torch.optim.Adam(p, lr=3e-3, weight_decay=weight_decay, foreach=False))
+    multi = trained(preset.build)
+    assert preset.build([torch.nn.Parameter(torch.zeros(1))]).defaults["foreach"] is True
+    assert all(torch.equal(a, b) for a, b in zip(loop, multi, strict=True))
+    assert not torch.equal(loop[0], trained(lambda p: torch.optim.Adam(p, lr=1e-3))[0])  # the test can tell
