@@ -33,7 +33,6 @@ from safegil_data.scenes import SceneBatch, default_test_scene, load_scene, save
 from safegil_data.suites import suite_cases
 from safegil_data.systems.task import TaskSystem
 
-DYNAMICS = ("model", "mujoco")
 REPLAY_OPTIONS = {"out", "config", "record", "overwrite", "workers", "ray_address"}  # beside --config
 
 
@@ -69,8 +68,6 @@ class EvalConfig:
             raise SafegilError(f"starts={self.starts} must be >= 1")
         if self.suite < 0 or self.scene_seed < 0:
             raise SafegilError(f"--scenes={self.suite} and --scene-seed={self.scene_seed} must be >= 0")
-        if self.dynamics not in DYNAMICS:
-            raise SafegilError(f"dynamics={self.dynamics!r} must be one of {', '.join(DYNAMICS)}")
         if self.filter_every < 1:
             raise SafegilError(f"--filter-every={self.filter_every} must be >= 1 (steps between predictions)")
         if self.policy != "expert" and not Path(self.policy).exists():
@@ -81,6 +78,10 @@ class EvalConfig:
         object.__setattr__(self, "device", check_device(self.device))  # the resolved name is recorded
         check_not_overlapping(self.out_dir, self.inputs)
         system = self.make_system()  # an unknown system, or --track / --laps for one without a track, fails here
+        worlds = system.evaluation_worlds()
+        if self.dynamics not in worlds:
+            raise SafegilError(f"dynamics {self.dynamics!r} is not offered by system {self.system!r}; choose one of: "
+                               f"{', '.join(worlds)}")
         if not system.scene_suites and (self.scenes or self.suite):
             raise SafegilError(f"system {self.system!r} drives on a track: pass --track FILE (F1TENTH centerline "
                                "CSV, may be repeated), not --scene or --scenes")
@@ -171,13 +172,12 @@ def evaluate_case(config: EvalConfig, case: EvalCase, checkpoint: Path | None) -
     system, scene, starts = case.system, case.scene, case.starts
     controller = _controller(config, system, checkpoint, len(starts))
     max_steps = config.max_steps or system.evaluation_max_steps()
-    plant = None
-    if config.dynamics == "mujoco":
-        from safegil_data.mujoco_scene import mujoco_plant
-
-        plant = mujoco_plant(system, scene, len(starts), seed=config.seed)
+    plant = system.evaluation_worlds()[config.dynamics](scene, config.seed)
     start = time.perf_counter()
-    result = rollout(system, controller, starts, scene, max_steps, config.device, plant=plant)
+    try:
+        result = rollout(system, controller, starts, scene, max_steps, config.device, plant=plant)
+    finally:
+        plant.close()
     metrics = {"scene": case.name, "source": case.source, **_rates(result.outcome, result.min_margin,
                                                                     result.distance),
                "seconds": time.perf_counter() - start}
@@ -320,8 +320,9 @@ def eval_command(
     laps: Annotated[int | None, typer.Option(help="racecar: laps to complete (default 2).")] = None,
     starts: Annotated[int, typer.Option(help="Starts per scene or track (paper: 100).")] = 100,
     max_steps: Annotated[int | None, typer.Option(help="Episode limit in steps; default: the preset.")] = None,
-    dynamics: Annotated[str, typer.Option(help="model (the data's dynamics) or mujoco (sensors and contacts "
-                                               "from a MuJoCo scene).")] = "model",
+    dynamics: Annotated[str, typer.Option(help="model (the system's model, analytic sensors) or mujoco (the "
+                                               "system's MuJoCo world: the 6-DoF quadrotor, else the model; "
+                                               "MuJoCo's rangefinders and contacts).")] = "model",
     safety_filter: Annotated[bool, typer.Option(help="Predictive safety filter (Sec. IV-C).")] = False,
     filter_horizon: Annotated[int | None, typer.Option(help="Safety filter rollout, steps; default: the system's "
                                                             "(15; racecar 50).")] = None,

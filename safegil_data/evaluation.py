@@ -13,6 +13,7 @@ from safegil_data.errors import SafegilError
 from safegil_data.mppi import MPPIAdversary, MPPIConfig, shift_warm_start
 from safegil_data.scenes import Scene, SceneBatch
 from safegil_data.systems.task import TaskBatch, TaskSystem
+from safegil_data.worlds.sensed import ModelPlant
 
 
 class Controller(Protocol):
@@ -166,28 +167,12 @@ class Rollouts:
     actions: list[np.ndarray]  # per rollout (T, nu)
 
 
-class ModelPlant:
-    """The evaluated system is the model the data came from: its dynamics, analytic sensors and margin."""
-
-    def __init__(self, system: TaskSystem) -> None:
-        self.system = system
-
-    def reset(self, starts: np.ndarray, seed: int | None = None) -> None:
-        pass  # noiseless: nothing to reseed
-
-    def step(self, x: torch.Tensor, u: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
-        return self.system.step(x, u)  # (A, nx)
-
-    def sense(self, x: torch.Tensor, scenes: SceneBatch, goals: torch.Tensor, rows: torch.Tensor):
-        return self.system.observe(x, scenes, goals), self.system.margin(x[:, None], scenes)[:, 0]
-
-
 def rollout(system: TaskSystem, controller: Controller, starts: np.ndarray, scene: Scene, max_steps: int,
             device: str = "cpu", plant=None) -> Rollouts:
     """Run all starts at once until each collides, succeeds or times out.
 
-    ``plant`` is what is evaluated: ``step(x, u, rows)`` and ``sense(x, scenes, goals, rows) -> (obs, margin)``;
-    the default is the model itself (``ModelPlant``), MuJoCo plants live in ``safegil_data.mujoco_scene``.
+    ``plant`` is what is evaluated (``safegil_data.worlds.sensed``: one of the system's worlds seen by a set of
+    sensors, from ``system.evaluation_worlds()``); the default is the model with its analytic sensors.
     """
     plant = plant or ModelPlant(system)
     starts = np.asarray(starts, torch.empty((), dtype=system.state_dtype).numpy().dtype)  # (B, nx)

@@ -42,19 +42,16 @@ class SafegilNavEnv(gym.Env):
 
     def __init__(self, system: str = "quadrotor", scene: str | None = None, starts: int = 100,
                  dynamics: str = "model", render_mode: str | None = None) -> None:
-        from safegil_data.evaluation import ModelPlant
-
         self.system = make_system(system)
         self.scene = load_scene(scene or default_test_scene(system))
         self.starts = self.system.evaluation_starts(self.scene, starts)
         self.scenes = SceneBatch.from_scenes([self.scene])
         self.task = self.system.task_batch([self.scene])
         self.dynamics = dynamics
-        self.plant = ModelPlant(self.system)
-        if dynamics == "mujoco":
-            from safegil_data.mujoco_scene import mujoco_plant
-
-            self.plant = mujoco_plant(self.system, self.scene, 1)
+        worlds = self.system.evaluation_worlds()
+        if dynamics not in worlds:
+            raise ValueError(f"dynamics={dynamics!r} must be one of {', '.join(worlds)}")
+        self.plant = worlds[dynamics](self.scene, 0)
         low, high = self.system.u_low.numpy(), self.system.u_high.numpy()
         self.action_space = gym.spaces.Box(low, high, dtype=np.float32)
         # the range readings lead the observation: [0, max range]; the rest (velocities, goal) is unbounded

@@ -1,22 +1,20 @@
-"""A full 6-DoF MuJoCo quadrotor, the sim-to-real stand-in of the paper's Sec. IV-D.
+"""A full 6-DoF MuJoCo quadrotor, the sim-to-real stand-in of the paper's Sec. IV-D, as a world of the quadrotor.
 
-Crazyflie-sized free bodies (27 g) with four rotor thrusts, an onboard cascade (altitude hold at the flight
-height, attitude PD tracking the commanded roll and pitch, yaw held at 0) running at the physics rate, and
-noisy sensors (ToF ranges and optical-flow velocity). All B quadrotors fly in one MuJoCo model, one
-``mj_step`` for all of them; they never touch each other (contact bits), and the ToF rays see only the
-scene's cylinders (geom groups). The policy still commands (roll, pitch) at 15 Hz and sees 8 ranges + (vx, vy).
+A Crazyflie-sized free body (27 g) with four rotor thrusts and an onboard cascade (altitude hold at the flight
+height, attitude PD tracking the commanded roll and pitch, yaw held at 0) running at the physics rate between
+the pool's steps. The policy still commands (roll, pitch) at 15 Hz. The same world serves the adversary's rollouts,
+collection (`--dynamics mujoco`) and evaluation (`eval --dynamics mujoco`, where MuJoCo's rangefinders and contacts
+in the scene, with noise, are the sensors: ``safegil_data.mujoco_scene.MujocoSceneSensors``).
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import torch
 
-from safegil_data.mujoco_scene import CYLINDER_HEIGHT_M, FLIGHT_HEIGHT_M, signed_by_contact
+from safegil_data.mujoco_scene import CYLINDER_HEIGHT_M, FLIGHT_HEIGHT_M
 from safegil_data.scenes import Scene, SceneBatch
-from safegil_data.systems.quadrotor import GRAVITY_M_S2, TOF_MAX_RANGE_M, TOF_RAYS, PlanarQuadrotor
+from safegil_data.systems.quadrotor import GRAVITY_M_S2, PlanarQuadrotor
 
 MASS_KG = 0.027
 INERTIA_KG_M2 = (1.4e-5, 1.4e-5, 2.17e-5)
@@ -29,8 +27,6 @@ BODY_RADIUS_M = 0.01  # the collision sphere, as in the kinematic scene
 ATTITUDE_WN, ATTITUDE_ZETA = 25.0, 0.8
 ALTITUDE_WN, ALTITUDE_ZETA = 5.0, 1.0
 YAW_WN, YAW_ZETA = 8.0, 1.0
-TOF_NOISE_M = 0.02
-VELOCITY_NOISE_M_S = 0.05
 ROTORS = ((ARM_M, -ARM_M, 1.0), (-ARM_M, -ARM_M, -1.0), (-ARM_M, ARM_M, 1.0), (ARM_M, ARM_M, -1.0))  # x, y, spin
 
 
@@ -146,80 +142,3 @@ def full_order_dynamics(system: PlanarQuadrotor, nthread: int | None = None):
     return MujocoDynamics("quadrotor_6dof", model, CascadeController(system.dt, layout),
                           control_names=system.control_names, u_low=system.u_low, u_high=system.u_high,
                           margin=margin, lift=lift, project=project, nthread=nthread)
-
-
-class MujocoQuadrotorPlant:
-    """B quadrotors in one model. ``step`` runs the inner loops for one 15 Hz command; ``sense`` reads noisy
-    ToF ranges, noisy velocity and contacts. The returned state is the planar (px, py, vx, vy) of each body."""
-
-    def __init__(self, system: PlanarQuadrotor, scene: Scene, batch: int, seed: int = 0) -> None:
-        import mujoco
-
-        self.mujoco, self.system, self.batch = mujoco, system, batch
-        self.model = mujoco.MjModel.from_xml_string(quadrotor_mjcf(scene, batch))
-        self.data = mujoco.MjData(self.model)
-        self.substeps = max(1, round(system.dt / PHYSICS_DT_S))
-        self.rng = np.random.default_rng(seed)
-        self.quad_geoms = np.array([mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, f"quad_{b}")
-                                    for b in range(batch)])
-        self.command = np.zeros((batch, 2))  # roll, pitch (rad) per quadrotor
-        self.directions = np.array([[math.cos(a), math.sin(a), 0.0]
-                                    for a in np.arange(TOF_RAYS) * 2 * math.pi / TOF_RAYS])
-        self.collided = np.zeros(batch, bool)
-
-    def _qpos(self) -> np.ndarray:
-        return self.data.qpos.reshape(self.batch, 7)
-
-    def _qvel(self) -> np.ndarray:
-        return self.data.qvel.reshape(self.batch, 6)
-
-    def reset(self, starts: np.ndarray, seed: int | None = None) -> None:
-        """``seed`` restarts the sensor noise (a gymnasium ``reset(seed=...)``); None continues its stream."""
-        if seed is not None:
-            self.rng = np.random.default_rng(seed)
-        self.mujoco.mj_resetData(self.model, self.data)
-        qpos, qvel = self._qpos(), self._qvel()
-        qpos[:, 0:2], qpos[:, 2], qpos[:, 3] = starts[:, 0:2], FLIGHT_HEIGHT_M, 1.0
-        qvel[:, 0:2] = starts[:, 2:4]
-        self.collided[:] = False
-        self.mujoco.mj_forward(self.model, self.data)
-
-    def _inner_loop(self) -> None:
-        rotor = cascade_thrusts(self._qpos(), self._qvel(), self.command)  # (B, 4)
-        rotor[self.collided] = 0.0
-        self.data.ctrl[:] = rotor.ravel()
-
-    def step(self, x: torch.Tensor, u: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
-        idx = rows.cpu().numpy()
-        self.command[idx] = u.cpu().numpy().astype(np.float64)
-        for _ in range(self.substeps):
-            self._inner_loop()
-            self.mujoco.mj_step(self.model, self.data)
-            self._mark_contacts()
-        qpos, qvel = self._qpos()[idx], self._qvel()[idx]
-        state = np.concatenate((qpos[:, 0:2], qvel[:, 0:2]), axis=1).astype(np.float32)
-        return torch.from_numpy(state).to(x.device)
-
-    def _mark_contacts(self) -> None:
-        n = self.data.ncon
-        if n:
-            geoms = np.concatenate((self.data.contact.geom1[:n], self.data.contact.geom2[:n]))
-            hit = np.isin(self.quad_geoms, geoms)
-            self.collided |= hit
-
-    def sense(self, x: torch.Tensor, scenes: SceneBatch, goals: torch.Tensor, rows: torch.Tensor):
-        idx = rows.cpu().numpy()
-        qpos, qvel = self._qpos(), self._qvel()
-        ranges = np.empty((len(idx), TOF_RAYS))
-        geomgroup = np.array([1, 0, 0, 0, 0, 0], np.uint8)  # only the cylinders (group 0)
-        dist = np.empty(TOF_RAYS)
-        geomid = np.empty(TOF_RAYS, np.int32)
-        for j, b in enumerate(idx):  # one ray fan per quadrotor
-            self.mujoco.mj_multiRay(self.model, self.data, qpos[b, 0:3].copy(), self.directions.ravel().copy(),
-                                    geomgroup, 1, -1, geomid, dist, None, TOF_RAYS, TOF_MAX_RANGE_M)
-            ranges[j] = np.where(dist < 0, TOF_MAX_RANGE_M, np.minimum(dist, TOF_MAX_RANGE_M))
-        ranges = np.clip(ranges + self.rng.normal(0.0, TOF_NOISE_M, ranges.shape), 0.0, TOF_MAX_RANGE_M)
-        velocity = qvel[idx, 0:2] + self.rng.normal(0.0, VELOCITY_NOISE_M_S, (len(idx), 2))
-        obs = torch.from_numpy(np.concatenate((ranges, velocity), axis=1).astype(np.float32)).to(x.device)
-        margin = self.system.margin(x[:, None], scenes)[:, 0]
-        return obs, signed_by_contact(margin, self.collided[idx] | (margin.cpu().numpy() <= 0))

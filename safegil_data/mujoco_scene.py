@@ -93,35 +93,36 @@ class MujocoScene:
         return ranges, contact
 
 
-class MujocoScenePlant:
-    """The model's dynamics inside a MuJoCo scene: rangefinder readings replace the analytic rays, contacts
-    decide collision (the margin keeps its magnitude, its sign comes from the contact)."""
+class MujocoSceneSensors:
+    """A system's sensors in a MuJoCo scene: rangefinder readings replace the analytic rays and contacts decide
+    collision (the margin keeps its magnitude, its sign comes from the contact); the rest of the observation is the
+    system's own. ``system.mujoco_sensor_noise`` (the std of the ranges in m, then of the rest) adds Gaussian
+    noise from the sensors' own generator, restarted by ``reset(seed)``; a noiseless system draws nothing."""
 
-    def __init__(self, system: TaskSystem, scene: Scene) -> None:
+    def __init__(self, system: TaskSystem, scene: Scene, seed: int = 0) -> None:
         self.system = system
         self.world = MujocoScene(scene, system)
+        self.range_noise_m, self.other_noise = system.mujoco_sensor_noise
+        self.rng = np.random.default_rng(seed)
 
-    def reset(self, starts: np.ndarray, seed: int | None = None) -> None:
-        pass  # noiseless: nothing to reseed
-
-    def step(self, x: torch.Tensor, u: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
-        return self.system.step(x, u)
+    def reset(self, seed: int | None) -> None:
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
 
     def sense(self, x: torch.Tensor, scenes: SceneBatch, goals: torch.Tensor, rows: torch.Tensor):
         x_np = x.cpu().numpy()
         heading = x_np[:, 2] if self.world.rotates else np.zeros(len(x_np), np.float32)
-        ranges, contact = self.world.sense(x_np[:, :2], heading)
-        analytic = self.system.observe(x, scenes, goals)  # (B, n_obs); its non-range part is kept
-        obs = torch.cat((torch.from_numpy(ranges).to(x.device), analytic[:, self.world.rays:]), dim=1)
+        ranges, contact = self.world.sense(x_np[:, :2], heading)  # (A, R), (A,)
+        rest = self.system.observe(x, scenes, goals)[:, self.world.rays:].cpu().numpy()  # (A, n_obs - R)
+        if self.range_noise_m:
+            ranges = np.clip(ranges + self.rng.normal(0.0, self.range_noise_m, ranges.shape), 0.0,
+                             self.system.ray_max_range_m)
+        if self.other_noise:
+            rest = rest + self.rng.normal(0.0, self.other_noise, rest.shape)
+        obs = torch.from_numpy(np.concatenate((ranges, rest), axis=1).astype(np.float32)).to(x.device)
         return obs, signed_by_contact(self.system.margin(x[:, None], scenes)[:, 0], contact)
 
 
 def signed_by_contact(margin: torch.Tensor, contact: np.ndarray) -> torch.Tensor:
     magnitude = margin.abs().clamp(min=1e-6)  # (B,)
     return torch.where(torch.from_numpy(contact).to(margin.device), -magnitude, magnitude)
-
-
-def mujoco_plant(system: TaskSystem, scene: Scene, batch: int, seed: int = 0):
-    """The MuJoCo evaluation of a system (its own hook: a full 6-DoF model, a walled track, or its dynamics in a
-    MuJoCo scene)."""
-    return system.mujoco_plant(scene, batch, seed=seed)

@@ -92,19 +92,16 @@ class MujocoTrack:
         return ranges, contact
 
 
-class MujocoTrackPlant:
-    """The bicycle model on a MuJoCo track: the LiDAR comes from MuJoCo's ray casting and collision from
-    contacts with the walls (the margin keeps its magnitude, its sign comes from the contact)."""
+class MujocoTrackSensors:
+    """The car's LiDAR from MuJoCo's ray casting on the track and collision from contacts with the walls (the
+    margin keeps its magnitude, its sign comes from the contact)."""
 
     def __init__(self, system: Racecar) -> None:
         self.system = system
         self.world = MujocoTrack(system.track)
 
-    def reset(self, starts: np.ndarray, seed: int | None = None) -> None:
+    def reset(self, seed: int | None) -> None:
         pass  # noiseless: nothing to reseed
-
-    def step(self, x: torch.Tensor, u: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
-        return self.system.step(x, u)
 
     def sense(self, x: torch.Tensor, scenes: SceneBatch, goals: torch.Tensor, rows: torch.Tensor):
         ranges, contact = self.world.scan(x[:, :3].cpu().double().numpy())

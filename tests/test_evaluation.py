@@ -67,11 +67,9 @@ def test_mujoco_sensors_and_contacts_agree_with_the_model():
 
 
 def test_six_dof_quadrotor_tracks_the_commanded_attitude_like_the_model():
-    from safegil_data.mujoco_quadrotor import MujocoQuadrotorPlant
-
     system = make_system("quadrotor")
     far = Scene((Obstacle(20.0, 20.0, 0.1),), bounds=((-1.0, 6.0), (-1.0, 6.0)))
-    plant = MujocoQuadrotorPlant(system, far, 2)
+    plant = system.evaluation_worlds()["mujoco"](far, 0)
     starts = np.array([[0.0, 2.0, 1.0, 0.0], [0.0, 3.0, 0.5, 0.2]], np.float32)
     plant.reset(starts)
     x = model = torch.from_numpy(starts)
@@ -80,16 +78,40 @@ def test_six_dof_quadrotor_tracks_the_commanded_attitude_like_the_model():
         x, model = plant.step(x, u, torch.arange(2)), system.step(model, u)
     # Measured: velocities within 0.08 m/s, positions within 0.05 m (the attitude loop lags the command).
     np.testing.assert_allclose(x.numpy(), model.numpy(), atol=0.15)
-    np.testing.assert_allclose(plant._qpos()[:, 2], 0.5, atol=0.02)  # altitude hold
+    from safegil_data.worlds.mujoco_rollout import state_layout
+
+    altitude = plant.states[:, state_layout(plant.world.rollout.model)["qpos"].start + 2]  # z of the free joint
+    np.testing.assert_allclose(altitude.numpy(), 0.5, atol=0.02)  # altitude hold
+    plant.close()
 
 
 def test_six_dof_quadrotor_collides_through_mujoco_contacts():
-    from safegil_data.mujoco_quadrotor import MujocoQuadrotorPlant
-
     system = make_system("quadrotor")
+    plant = system.evaluation_worlds()["mujoco"](WALL_AHEAD, 0)
     result = rollout(system, straight, system.evaluation_starts(WALL_AHEAD, 3), WALL_AHEAD, max_steps=100,
-                     plant=MujocoQuadrotorPlant(system, WALL_AHEAD, 3))
+                     plant=plant)
+    plant.close()
     assert result.outcome == ["collision"] * 3
+
+
+def test_the_quadrotors_mujoco_sensors_are_noisy_from_their_own_seed_and_the_ground_robots_are_exact():
+    quadrotor, unicycle = make_system("quadrotor"), make_system("unicycle")
+    far = Scene((Obstacle(2.0, 2.5, 0.5),), bounds=((-1.0, 6.0), (-1.0, 6.0)))
+    x = torch.tensor([[0.0, 2.5, 1.0, 0.0], [1.0, 1.0, 0.5, 0.2]])
+    scenes, goals, rows = SceneBatch.from_scenes([far] * 2), torch.zeros(2, 2), torch.arange(2)
+
+    def observed(system, seed, state=x):
+        sensors = system.mujoco_sensors(far, seed)
+        return sensors.sense(state, scenes, goals, rows)[0]
+
+    analytic = quadrotor.observe(x, scenes, goals)
+    noise = observed(quadrotor, 3) - analytic
+    assert torch.equal(observed(quadrotor, 3), observed(quadrotor, 3)) and not torch.equal(noise, observed(
+        quadrotor, 4) - analytic)
+    assert 0 < noise[:, :8].abs().max() < 5 * 0.02 and 0 < noise[:, 8:].abs().max() < 5 * 0.05  # ToF, flow (std)
+    ground = unicycle.evaluation_starts(far, 2)
+    exact = observed(unicycle, 0, torch.from_numpy(ground))
+    assert torch.equal(exact, observed(unicycle, 5, torch.from_numpy(ground)))  # noiseless: the seed is unused
 
 
 def test_the_racing_safety_filter_keeps_a_swerving_policy_on_the_track():

@@ -29,10 +29,10 @@ import numpy as np
 import torch
 from torch import nn
 
-from safegil_data.evaluation import ModelPlant
 from safegil_data.gail.config import GailConfig
 from safegil_data.scenes import SceneBatch
 from safegil_data.systems.task import TaskSystem
+from safegil_data.worlds.sensed import ModelPlant
 
 
 def quiet_import():

@@ -22,6 +22,8 @@ GRAVITY_M_S2 = 9.81
 TILT_MAX_RAD = 0.1745  # 10 degrees
 TOF_RAYS = 8
 TOF_MAX_RANGE_M = 4.0  # VL53L5CX range
+TOF_NOISE_M = 0.02  # std of a ToF reading in the MuJoCo evaluation
+VELOCITY_NOISE_M_S = 0.05  # std of the optical-flow velocity in the MuJoCo evaluation
 MARK_X_M = 4.0
 
 
@@ -158,11 +160,10 @@ class PlanarQuadrotor(TaskSystem):
 
     goal_is_a_point = False  # success is passing the x mark, at any y
 
-    def mujoco_plant(self, scene: Scene, batch: int, seed: int = 0):
-        """The full 6-DoF MuJoCo quadrotor (rotor thrusts, attitude and altitude loops, sensor noise)."""
-        from safegil_data.mujoco_quadrotor import MujocoQuadrotorPlant
-
-        return MujocoQuadrotorPlant(self, scene, batch, seed=seed)
+    # `eval --dynamics mujoco`: the full 6-DoF quadrotor (rotor thrusts, attitude and altitude loops) of worlds(),
+    # its ToF and optical-flow readings noisy
+    mujoco_world = "mujoco"
+    mujoco_sensor_noise = (TOF_NOISE_M, VELOCITY_NOISE_M_S)
 
     def adversary_dynamics(self):
         """Adds "mujoco": the 6-DoF quadrotor (rotor thrusts, attitude and altitude loops) through mujoco.rollout."""

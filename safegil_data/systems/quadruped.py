@@ -142,11 +142,12 @@ class Quadruped(TaskSystem):
         """The robot's MuJoCo world, whose states are this system's (reordered): the same steps as ``step``."""
         return {"mujoco": lambda: self.world}
 
-    def mujoco_plant(self, scene: Scene, batch: int, seed: int = 0):
-        """The robot is MuJoCo already: ``--dynamics mujoco`` evaluates the same world as the default."""
-        from safegil_data.evaluation import ModelPlant
+    def evaluation_worlds(self):
+        """The robot is MuJoCo already, with its own LiDAR: ``--dynamics mujoco`` evaluates the same world and
+        sensors as the default."""
+        from safegil_data.worlds.sensed import ModelPlant
 
-        return ModelPlant(self)
+        return {"model": lambda scene, seed: ModelPlant(self), "mujoco": lambda scene, seed: ModelPlant(self)}
 
     # --- the task: the unicycle's scenes, starts and goal, for the whole robot ---
 

@@ -90,11 +90,12 @@ class Racecar(TaskSystem):
     primary_metric = "mean_distance_m"  # racing is scored by distance travelled (paper Table II)
     scene_suites = False  # the track is the scene: unseen tracks come as --track files
 
-    def mujoco_plant(self, scene: Scene, batch: int, seed: int = 0):
-        """The car on a walled MuJoCo track with the 1080-beam mj_multiRay LiDAR."""
-        from safegil_data.mujoco_track import MujocoTrackPlant
+    def mujoco_sensors(self, scene: Scene, seed: int = 0):
+        """The F1TENTH LiDAR cast in a MuJoCo model of this car's track, and contacts with its walls."""
+        from safegil_data.mujoco_track import MujocoTrackSensors
 
-        return MujocoTrackPlant(self)
+        return MujocoTrackSensors(self)
+
     safety_filter_horizon = 50  # steps, 0.5 s (Sec. IV-C)
     # Training starts: on the expert's line, as a demonstrator would start (a little spread so no two are the
     # same); states away from it are what the disturbances are for.

@@ -113,12 +113,24 @@ class TaskSystem(System):
         step episodes (the system itself, or a world with ``lift``, ``step`` and ``project``)."""
         return self.adversary_dynamics()
 
-    def mujoco_plant(self, scene: Scene, batch: int, seed: int = 0):
-        """What ``--dynamics mujoco`` evaluates: by default this model's dynamics inside a MuJoCo scene (MuJoCo's
-        rangefinders and contacts replace the analytic rays and margin's sign)."""
-        from safegil_data.mujoco_scene import MujocoScenePlant
+    mujoco_world = "model"  # the entry of worlds() that `eval --dynamics mujoco` runs in, seen by MuJoCo's sensors
+    mujoco_sensor_noise = (0.0, 0.0)  # std of MuJoCo's range readings (m) and of the rest of the observation
 
-        return MujocoScenePlant(self, scene)
+    def mujoco_sensors(self, scene: Scene, seed: int = 0):
+        """What `eval --dynamics mujoco` senses with: MuJoCo rangefinders and contacts in the scene."""
+        from safegil_data.mujoco_scene import MujocoSceneSensors
+
+        return MujocoSceneSensors(self, scene, seed)
+
+    def evaluation_worlds(self) -> dict[str, Callable[[Scene, int], object]]:
+        """What `eval --dynamics` runs a policy in, by name, each built for (scene, seed) (a
+        ``safegil_data.worlds.sensed`` plant): "model", the system's model seen by its analytic sensors; "mujoco",
+        the world ``mujoco_world`` names (one of ``worlds()``, as collection runs in) seen by MuJoCo's sensors."""
+        from safegil_data.worlds.sensed import ModelPlant, WorldPlant
+
+        return {"model": lambda scene, seed: ModelPlant(self),
+                "mujoco": lambda scene, seed: WorldPlant(self, self.worlds()[self.mujoco_world](),
+                                                         self.mujoco_sensors(scene, seed))}
 
     def recording_extras(self, states: np.ndarray) -> dict:
         """What recordings show beyond the path, rays and disturbance, from states (T, nx): ``outline`` (T, P, 2) the

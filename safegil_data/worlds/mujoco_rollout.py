@@ -145,7 +145,7 @@ class MujocoDynamics(BoxControls):
     ``margin(states (B, ..., width), scenes) -> (B, ...)``, ``lift(x (B, nx)) -> (B, width)`` and
     ``project(states (B, width)) -> x (B, nx)`` (the task state: what the expert, the sensors and the dataset see)
     are the only task-specific parts; the scene enters only through the margin, so one model serves every scene.
-    It is also a world: ``collect --dynamics`` steps episodes through ``step``.
+    It is also a world: ``collect --dynamics`` and ``eval --dynamics`` step episodes through ``step``.
     """
 
     state_dtype = torch.float64
@@ -163,6 +163,10 @@ class MujocoDynamics(BoxControls):
         self.u_low, self.u_high = u_low.float(), u_high.float()  # (nu,)
         self.margin, self.lift, self.project = margin, lift, project
         self.nx, self.nu = self.rollout.width, len(self.control_names)
+
+    def close(self) -> None:
+        """Stops the simulator's thread pool (a world that is no longer used)."""
+        self.rollout.close()
 
     def adversary_state(self, x: torch.Tensor, world: WorldState | None = None) -> torch.Tensor:
         """The state the adversary copies into its samples: this simulator's own state when the episodes run in it,

@@ -172,7 +172,7 @@ CASES = [
     # eval
     (["eval", "--policy", "{X}/missing", "--system", "unicycle", "--out", "OUT"], "missing' does not exist"),
     (["eval", "--policy", "expert", "--system", "nope", "--out", "OUT"], "unknown system 'nope'"),
-    ([*EVAL, "--dynamics", "isaac"], "dynamics='isaac'"),
+    ([*EVAL, "--dynamics", "isaac"], "dynamics 'isaac' is not offered by system"),
     ([*EVAL, "--starts", "0"], "starts=0"),
     ([*EVAL, "--scenes", "-1"], "--scenes=-1"),
     ([*EVAL, "--scene-seed", "-1"], "--scene-seed=-1"),

@@ -32,17 +32,22 @@ def full(quadrotor):
     dynamics.rollout.close()
 
 
-def test_the_closed_loop_equals_the_plants_step_loop(quadrotor, full):
-    from safegil_data.mujoco_quadrotor import MujocoQuadrotorPlant
-
+def test_evaluation_in_the_world_steps_exactly_as_one_rollout_of_the_whole_horizon(quadrotor, full):
     x = torch.tensor([[0.0, 2.5, 1.0, 0.0], [0.5, 1.0, 0.5, -0.3], [1.0, 4.0, 0.0, 0.8]])
     commands = (torch.rand(3, 12, 2, generator=torch.Generator().manual_seed(0)) - 0.5) * 0.3  # rad
-    plant = MujocoQuadrotorPlant(quadrotor, FAR, 3)
+    plant = quadrotor.evaluation_worlds()["mujoco"](FAR, 0)  # the world collection runs in, sensed by MuJoCo
     plant.reset(x.numpy())
-    expected = np.stack([plant.step(x, commands[:, k], torch.arange(3)).numpy() for k in range(12)], axis=1)
+    stepped, rows = x, torch.arange(3)
+    trajectory = []
+    for k in range(12):  # one command at a time, as evaluation runs it; rows 0 and 2 only after step 5
+        rows = torch.tensor([0, 2]) if k == 6 else rows
+        stepped = plant.step(stepped[[0, 2]] if k == 6 else stepped, commands[rows, k], rows)
+        trajectory.append(stepped)
+    plant.close()
     states = full.rollout.run(full.adversary_state(x).numpy(), commands.double().numpy())  # (3, 12, nstate)
-    planar = states[:, :, [1, 2, 8, 9]]  # px, py, vx, vy of the free joint
-    assert np.abs(planar - expected).max() < 1e-6  # the plant returns float32 states: rounding only
+    planar = torch.from_numpy(states[:, :, [1, 2, 8, 9]]).float()  # px, py, vx, vy of the free joint
+    assert torch.equal(torch.stack(trajectory[:6], dim=1), planar[:, :6])
+    assert torch.equal(torch.stack(trajectory[6:], dim=1), planar[[0, 2], 6:])  # a finished episode leaves the rest
 
 
 def test_the_full_order_body_lags_the_4d_model_but_stays_close(quadrotor, full):
