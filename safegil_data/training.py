@@ -43,7 +43,7 @@ class TaskStrings(list):
     """A batch's task strings (a plain list to every reader) that moving to a device leaves as they are.
 
     accelerate's ``send_to_device`` sends any object with a ``to`` method through it, and recurses into a plain
-    list element by element: for 256 strings, a quarter of a millisecond of every training step.
+    list element by element, a Python call per string of every batch.
     """
 
     def to(self, *args, **kwargs) -> TaskStrings:
@@ -131,7 +131,7 @@ def _swapped(module, name: str, value) -> Iterator[None]:
 
 def _per_step_package_checks():
     """(module, name) of the package checks that accelerate repeats on every optimizer step: each is an
-    ``importlib`` search of ``sys.path`` (three a step, about a tenth of a millisecond each here)."""
+    ``importlib`` search of ``sys.path``, three a step (docs/benchmarks.md has what they cost)."""
     import accelerate.accelerator
     import accelerate.optimizer
     import accelerate.utils.other

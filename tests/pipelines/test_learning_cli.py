@@ -123,7 +123,8 @@ def test_bad_eval_inputs(trained, tmp_path):
         (["--policy", tmp_path / "missing", "--system", "quadrotor"], "does not exist"),
         (["--policy", trained / "train", "--system", "unicycle"], "trained on system 'quadrotor', not 'unicycle'"),
         (["--policy", "expert", "--system", "quadrotor", "--scene", bad_scene], "is not valid JSON"),
-        (["--policy", "expert", "--system", "quadrotor", "--dynamics", "isaac"], "dynamics='isaac'"),
+        (["--policy", "expert", "--system", "quadrotor", "--dynamics", "isaac"],
+         "dynamics 'isaac' is not offered by system 'quadrotor'; choose one of: model, mujoco"),
         (["--policy", tmp_path / "plain", "--system", "quadrotor"], "no checkpoint in"),
     ]
     for extra, fragment in cases:

@@ -78,3 +78,33 @@ def test_unknown_system_lists_the_choices():
         make_system("car")
     listed = str(err.value).split("choose one of: ")[1].split(", ")
     assert listed == system_names() and {"dubins", "quadrotor", "quadruped", "racecar", "unicycle"} <= set(listed)
+
+
+TASK_SYSTEMS = system_names(tasks_only=True)
+
+
+@pytest.mark.parametrize("name", TASK_SYSTEMS)
+def test_every_evaluation_world_runs_in_a_registered_world_and_senses_as_the_system_observes(name):
+    """Evaluation has no dynamics of its own: each --dynamics choice steps like the world of the same episodes."""
+    system = make_system(name)
+    scene = system.track_scene() if system.track_bound else system.sample_scene(np.random.default_rng(0))
+    starts = system.evaluation_starts(scene, 2)
+    scenes, task = SceneBatch.from_scenes([scene] * 2), system.task_batch([scene] * 2)
+    u = ((system.u_low + system.u_high) / 2).expand(2, -1)
+    for dynamics, make_plant in system.evaluation_worlds().items():
+        plant = make_plant(scene, 0)
+        plant.reset(starts)
+        x = torch.from_numpy(starts)
+        try:
+            nxt = plant.step(x, u, torch.arange(2))
+            obs, margin = plant.sense(nxt, scenes, task.goals, torch.arange(2))
+        finally:
+            plant.close()
+        assert nxt.shape == x.shape and nxt.dtype == x.dtype and torch.isfinite(nxt).all(), dynamics
+        assert obs.shape == (2, system.n_obs) and margin.shape == (2,), dynamics
+        if plant.world is system:  # the model: one of the system's own steps
+            torch.testing.assert_close(nxt, system.step(x, u))
+        else:  # the world that collection runs in under the same name
+            registered = system.worlds()[system.mujoco_world]()
+            assert (type(plant.world), plant.world.name) == (type(registered), registered.name), dynamics
+            registered.close()
