@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import shutil
 import statistics
@@ -508,9 +507,6 @@ class ScaleBenchConfig:
             raise SafegilError(f"workers={self.workers} must be one or more counts >= 1")
         if self.episodes < 1 or self.batch_size < 1:
             raise SafegilError(f"episodes={self.episodes} and batch_size={self.batch_size} must be >= 1")
-        for name in ("num_samples", "horizon", "top_k"):
-            if getattr(self, name) is not None and getattr(self, name) < 1:
-                raise SafegilError(f"{name}={getattr(self, name)} must be >= 1")
         self.collection()  # the system, its full-order world and N, H, K, before any cluster starts
 
     def collection(self):
@@ -523,9 +519,8 @@ class ScaleBenchConfig:
         if self.dynamics == system.reduced_order_dynamics:
             raise SafegilError(f"dynamics {self.dynamics!r} is system {self.system!r}'s reduced-order model; the "
                                "benchmark measures a full-order collection")
-        preset = base.resolved().adversary
-        overrides = {k: getattr(self, k) for k in ("num_samples", "horizon", "top_k") if getattr(self, k)}
-        return dataclasses.replace(base, adversary=dataclasses.replace(preset, **overrides))
+        return base.with_adversary(**{k: getattr(self, k) for k in ("num_samples", "horizon", "top_k")
+                                      if getattr(self, k) is not None})
 
 
 def run_scale(config: ScaleBenchConfig) -> Path:

@@ -248,9 +248,7 @@ def collect_command(
     dart = DartConfig(rounds=rounds, alpha=alpha, train_steps=dagger_steps, hidden_dims=hidden)
     overrides = {k: v for k, v in (("num_samples", samples), ("horizon", horizon), ("top_k", top_k),
                                    ("temperature", temperature)) if v is not None}
-    if overrides:  # the preset, overridden field by field (0 is a value, and an error, not "the preset")
-        collection = dataclasses.replace(collection, adversary=dataclasses.replace(collection.resolved().adversary,
-                                                                                     **overrides))
+    collection = collection.with_adversary(**overrides)
     path = run(CollectConfig(out_dir=out, collection=collection, repo_id=repo_id, record=record,
                              overwrite=overwrite, dagger=dagger, dart=dart, resume=resume,
                              cluster=ClusterConfig(workers=workers, address=ray_address)))

@@ -8,7 +8,7 @@ generator), the applied action clip(pi*(x_t) + d*), and the recorded label pi*(x
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Protocol
 
@@ -111,6 +111,12 @@ class CollectionConfig:
     def make_system(self) -> TaskSystem:
         """The system, bound to ``track`` when one is given (only track-bound systems accept one)."""
         return make_track_aware_system(self.system, track=self.track)
+
+    def with_adversary(self, **overrides) -> CollectionConfig:
+        """This collection with its adversary's settings (the given ones, else the preset's) overridden field by
+        field (``num_samples``, ``horizon``, ``top_k``, ``temperature``): 0 is a value, refused by MPPIConfig,
+        not "the preset"."""
+        return replace(self, adversary=replace(self.resolved().adversary, **overrides)) if overrides else self
 
     def resolved(self) -> ResolvedCollection:
         system: TaskSystem = self.make_system()

@@ -237,7 +237,7 @@ CASES = [
     (["bench", "train", "--out", "OUT", "--repeats", "0"], "repeats=0"),
     (["bench", "scale", "--out", "OUT", "--workers", "0"], "workers=(0,)"),
     (["bench", "quadruped", "--out", "OUT", "--robots", "0"], "robots=0 must be >= 1"),
-    (["bench", "scale", "--out", "OUT", "--samples", "0"], "num_samples=0"),
+    (["bench", "scale", "--out", "OUT", "--samples", "0"], "num_samples N=0 must be >= 1"),
     (["bench", "scale", "--out", "OUT", "--system", "unicycle"], "'mujoco' is not offered by system 'unicycle'"),
     (["bench", "scale", "--out", "OUT", "--system", "nope"], "unknown system 'nope'"),
     # verify and view
