@@ -78,10 +78,7 @@ class EvalConfig:
         object.__setattr__(self, "device", check_device(self.device))  # the resolved name is recorded
         check_not_overlapping(self.out_dir, self.inputs)
         system = self.make_system()  # an unknown system, or --track / --laps for one without a track, fails here
-        worlds = system.evaluation_worlds()
-        if self.dynamics not in worlds:
-            raise SafegilError(f"dynamics {self.dynamics!r} is not offered by system {self.system!r}; choose one of: "
-                               f"{', '.join(worlds)}")
+        system.evaluation_world(self.dynamics)  # one that the system offers
         if not system.scene_suites and (self.scenes or self.suite):
             raise SafegilError(f"system {self.system!r} drives on a track: pass --track FILE (F1TENTH centerline "
                                "CSV, may be repeated), not --scene or --scenes")
@@ -172,7 +169,8 @@ def evaluate_case(config: EvalConfig, case: EvalCase, checkpoint: Path | None) -
     system, scene, starts = case.system, case.scene, case.starts
     controller = _controller(config, system, checkpoint, len(starts))
     max_steps = config.max_steps or system.evaluation_max_steps()
-    plant = system.evaluation_worlds()[config.dynamics](scene, config.seed)
+    plant = system.evaluation_world(config.dynamics)(scene, config.seed)
+    ran_in = plant.describe()  # the world and sensors: two versions' "mujoco" need not be the same simulator
     start = time.perf_counter()
     try:
         result = rollout(system, controller, starts, scene, max_steps, config.device, plant=plant)
@@ -180,7 +178,7 @@ def evaluate_case(config: EvalConfig, case: EvalCase, checkpoint: Path | None) -
         plant.close()
     metrics = {"scene": case.name, "source": case.source, **_rates(result.outcome, result.min_margin,
                                                                     result.distance),
-               "seconds": time.perf_counter() - start}
+               "seconds": time.perf_counter() - start, "ran_in": ran_in}
     metrics["per_start"] = [{"scene": case.name, "start": [float(v) for v in s], "outcome": o, "steps": int(k),
                              "min_margin_m": float(m), "distance_m": float(d)}
                             for s, o, k, m, d in zip(starts, result.outcome, result.steps, result.min_margin,

@@ -16,9 +16,9 @@ from safegil_data.mlp import ACTIVATIONS
 class ForeachAdamConfig(AdamConfig):
     """lerobot's Adam preset run as torch's multi-tensor (``foreach``) Adam.
 
-    On CPU torch picks the single-tensor Adam, a Python loop of about eight small operations per parameter; for
-    this MLP that loop is a fifth of a training step. The multi-tensor Adam does the same arithmetic in the same
-    order, a few operations over all parameters, so the weights are the same bit for bit (tested).
+    On CPU torch picks the single-tensor Adam, a Python loop of about eight small operations per parameter, which
+    for a small MLP is a visible part of a step. The multi-tensor Adam does the same arithmetic in the same order,
+    a few operations over all parameters, so the weights are the same bit for bit (tested).
     """
 
     foreach: bool = True

@@ -48,10 +48,7 @@ class SafegilNavEnv(gym.Env):
         self.scenes = SceneBatch.from_scenes([self.scene])
         self.task = self.system.task_batch([self.scene])
         self.dynamics = dynamics
-        worlds = self.system.evaluation_worlds()
-        if dynamics not in worlds:
-            raise ValueError(f"dynamics={dynamics!r} must be one of {', '.join(worlds)}")
-        self.plant = worlds[dynamics](self.scene, 0)
+        self.plant = self.system.evaluation_world(dynamics)(self.scene, 0)
         low, high = self.system.u_low.numpy(), self.system.u_high.numpy()
         self.action_space = gym.spaces.Box(low, high, dtype=np.float32)
         # the range readings lead the observation: [0, max range]; the rest (velocities, goal) is unbounded
@@ -91,6 +88,10 @@ class SafegilNavEnv(gym.Env):
         collided = margin <= 0
         reward = float(self.x[0, 0].item() - before) - (10.0 if collided else 0.0)
         return obs, reward, success or collided, False, {"is_success": success, "collision": collided}
+
+    def close(self):
+        self.plant.close()  # a simulator world's thread pool
+        super().close()
 
     def render(self):
         if self.render_mode is None:

@@ -12,8 +12,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from safegil_data.mujoco_scene import CYLINDER_HEIGHT_M, FLIGHT_HEIGHT_M
-from safegil_data.scenes import Scene, SceneBatch
+from safegil_data.mujoco_scene import FLIGHT_HEIGHT_M
+from safegil_data.scenes import SceneBatch
 from safegil_data.systems.quadrotor import GRAVITY_M_S2, PlanarQuadrotor
 
 MASS_KG = 0.027
@@ -30,36 +30,30 @@ YAW_WN, YAW_ZETA = 8.0, 1.0
 ROTORS = ((ARM_M, -ARM_M, 1.0), (-ARM_M, -ARM_M, -1.0), (-ARM_M, ARM_M, 1.0), (ARM_M, ARM_M, -1.0))  # x, y, spin
 
 
-def quadrotor_mjcf(scene: Scene, batch: int) -> str:
-    (x0, x1), (y0, y1) = scene.bounds or ((-1.0, 6.0), (-1.0, 6.0))
-    cylinders = "\n".join(
-        f'    <geom name="cylinder_{i}" type="cylinder" size="{o.radius} {CYLINDER_HEIGHT_M / 2}" group="0" '
-        f'pos="{o.x} {o.y} {CYLINDER_HEIGHT_M / 2}" contype="1" conaffinity="2" rgba="0.6 0.6 0.6 1"/>'
-        for i, o in enumerate(scene.obstacles))
+def quadrotor_mjcf() -> str:
+    """One quadrotor in free flight: no scene geometry (the margin measures the distance to a scene's cylinders,
+    and evaluation's sensors have a scene model of their own), so one model serves every scene."""
     ixx, iyy, izz = INERTIA_KG_M2
-    bodies, actuators = [], []
-    for b in range(batch):
-        rotors = "\n".join(f'        <site name="rotor_{b}_{r}" pos="{x} {y} 0" size="0.01"/>'
-                           for r, (x, y, _) in enumerate(ROTORS))
-        bodies.append(f"""      <body name="quad_{b}" pos="0 0 {FLIGHT_HEIGHT_M}">
-        <freejoint name="quad_{b}"/>
-        <inertial pos="0 0 0" mass="{MASS_KG}" diaginertia="{ixx} {iyy} {izz}"/>
-        <geom name="quad_{b}" type="sphere" size="{BODY_RADIUS_M}" group="1" contype="2" conaffinity="1"
-              mass="0" rgba="1 0.5 0 1"/>
-{rotors}
-      </body>""")
-        actuators += [f'    <general site="rotor_{b}_{r}" gear="0 0 1 0 0 {spin * YAW_TORQUE_PER_N}" '
-                      f'ctrllimited="true" ctrlrange="0 {MAX_ROTOR_THRUST_N}"/>'
-                      for r, (_, _, spin) in enumerate(ROTORS)]
-    return f"""<mujoco model="quadrotor_{scene.name}">
+    rotors = "\n".join(f'        <site name="rotor_0_{r}" pos="{x} {y} 0" size="0.01"/>'
+                       for r, (x, y, _) in enumerate(ROTORS))
+    actuators = "\n".join(f'    <general site="rotor_0_{r}" gear="0 0 1 0 0 {spin * YAW_TORQUE_PER_N}" '
+                          f'ctrllimited="true" ctrlrange="0 {MAX_ROTOR_THRUST_N}"/>'
+                          for r, (_, _, spin) in enumerate(ROTORS))
+    return f"""<mujoco model="quadrotor_free_flight">
   <option timestep="{PHYSICS_DT_S}" gravity="0 0 -{GRAVITY_M_S2}"/>
   <worldbody>
-    <geom name="floor" type="plane" size="{(x1 - x0) + 4} {(y1 - y0) + 4} 0.1" contype="0" conaffinity="0"/>
-{cylinders}
-{chr(10).join(bodies)}
+    <geom name="floor" type="plane" size="11.0 11.0 0.1" contype="0" conaffinity="0"/>
+
+      <body name="quad_0" pos="0 0 {FLIGHT_HEIGHT_M}">
+        <freejoint name="quad_0"/>
+        <inertial pos="0 0 0" mass="{MASS_KG}" diaginertia="{ixx} {iyy} {izz}"/>
+        <geom name="quad_0" type="sphere" size="{BODY_RADIUS_M}" group="1" contype="2" conaffinity="1"
+              mass="0" rgba="1 0.5 0 1"/>
+{rotors}
+      </body>
   </worldbody>
   <actuator>
-{chr(10).join(actuators)}
+{actuators}
   </actuator>
 </mujoco>
 """
@@ -112,13 +106,13 @@ class CascadeController:
 
 
 def full_order_dynamics(system: PlanarQuadrotor, nthread: int | None = None):
-    """The 6-DoF quadrotor as the adversary's black box: one quadrotor, no scene geometry (the margin is the
-    distance to the scene's cylinders, as for the 4D model), so one model serves every scene."""
+    """The 6-DoF quadrotor as a world (the adversary's black box, and what episodes can run in): the margin is the
+    distance to the scene's cylinders, as for the 4D model."""
     import mujoco
 
     from safegil_data.worlds.mujoco_rollout import MujocoDynamics, state_layout
 
-    model = mujoco.MjModel.from_xml_string(quadrotor_mjcf(Scene((), name="free_flight"), 1))
+    model = mujoco.MjModel.from_xml_string(quadrotor_mjcf())
     layout = state_layout(model)
     qpos, qvel = layout["qpos"], layout["qvel"]
     nstate = mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_FULLPHYSICS)

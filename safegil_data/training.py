@@ -130,14 +130,15 @@ def _swapped(module, name: str, value) -> Iterator[None]:
 
 
 def _per_step_package_checks():
-    """(module, name) of the package checks that accelerate repeats on every optimizer step: each is an
-    ``importlib`` search of ``sys.path``, three a step (docs/benchmarks.md has what they cost)."""
-    import accelerate.accelerator
+    """(module, name) of the package checks that accelerate repeats on every optimizer step, each an ``importlib``
+    search of ``sys.path`` (docs/benchmarks.md has what they cost): ``is_lomo_available`` twice in its optimizer's
+    ``step``, ``is_deepspeed_available`` once in ``unwrap_model``. An accelerate without one of these names is
+    left as it is."""
     import accelerate.optimizer
     import accelerate.utils.other
 
-    return ((accelerate.optimizer, "is_lomo_available"), (accelerate.accelerator, "is_lomo_available"),
-            (accelerate.utils.other, "is_deepspeed_available"))
+    places = ((accelerate.optimizer, "is_lomo_available"), (accelerate.utils.other, "is_deepspeed_available"))
+    return tuple((module, name) for module, name in places if callable(getattr(module, name, None)))
 
 
 @contextlib.contextmanager

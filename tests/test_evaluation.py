@@ -74,23 +74,27 @@ def test_six_dof_quadrotor_tracks_the_commanded_attitude_like_the_model():
     plant.reset(starts)
     x = model = torch.from_numpy(starts)
     u = torch.tensor([[0.0, 0.1], [0.1, -0.05]])
-    for _ in range(15):  # 1 s
-        x, model = plant.step(x, u, torch.arange(2)), system.step(model, u)
+    try:
+        for _ in range(15):  # 1 s
+            x, model = plant.step(x, u, torch.arange(2)), system.step(model, u)
+    finally:
+        plant.close()
     # Measured: velocities within 0.08 m/s, positions within 0.05 m (the attitude loop lags the command).
     np.testing.assert_allclose(x.numpy(), model.numpy(), atol=0.15)
     from safegil_data.worlds.mujoco_rollout import state_layout
 
     altitude = plant.states[:, state_layout(plant.world.rollout.model)["qpos"].start + 2]  # z of the free joint
     np.testing.assert_allclose(altitude.numpy(), 0.5, atol=0.02)  # altitude hold
-    plant.close()
 
 
 def test_six_dof_quadrotor_collides_through_mujoco_contacts():
     system = make_system("quadrotor")
     plant = system.evaluation_worlds()["mujoco"](WALL_AHEAD, 0)
-    result = rollout(system, straight, system.evaluation_starts(WALL_AHEAD, 3), WALL_AHEAD, max_steps=100,
-                     plant=plant)
-    plant.close()
+    try:
+        result = rollout(system, straight, system.evaluation_starts(WALL_AHEAD, 3), WALL_AHEAD, max_steps=100,
+                         plant=plant)
+    finally:
+        plant.close()
     assert result.outcome == ["collision"] * 3
 
 

@@ -84,8 +84,7 @@ def test_a_checkpoint_keeps_its_provenance_whatever_the_working_directory(datase
     assert found["train_seed"] == 5 and Path(found["dataset"]) == dataset.resolve()
 
 
-def test_the_fast_path_swaps_last_one_block_and_are_undone_on_an_error():
-    import accelerate.accelerator
+def test_the_fast_paths_swaps_last_one_block_and_are_undone_on_an_error():
     import accelerate.optimizer
     import accelerate.utils.other
     import lerobot.scripts.lerobot_train as lerobot_train
@@ -93,13 +92,14 @@ def test_the_fast_path_swaps_last_one_block_and_are_undone_on_an_error():
     from safegil_data.training import TaskStrings, lerobot_training_data
 
     places = ((lerobot_train, "make_train_eval_datasets"), (lerobot_train, "EpisodeAwareSampler"),
-              (accelerate.optimizer, "is_lomo_available"), (accelerate.accelerator, "is_lomo_available"),
-              (accelerate.utils.other, "is_deepspeed_available"))
+              (accelerate.optimizer, "is_lomo_available"), (accelerate.utils.other, "is_deepspeed_available"))
     before = [getattr(module, name) for module, name in places]
     with pytest.raises(RuntimeError, match="inside"), lerobot_training_data():
         inside = [getattr(module, name) for module, name in places]
         assert all(a is not b for a, b in zip(inside, before, strict=True))
-        assert accelerate.optimizer.is_lomo_available() == before[2]()  # the same answer, looked up once
+        answers = [accelerate.optimizer.is_lomo_available() for _ in range(3)]
+        assert answers == [before[2]()] * 3  # the same answer as accelerate's own check ...
+        assert accelerate.optimizer.is_lomo_available.cache_info().misses == 1  # ... looked up once
         raise RuntimeError("inside")
     assert all(getattr(module, name) is original for (module, name), original in zip(places, before, strict=True))
     tasks = TaskStrings(["fly", "fly"])

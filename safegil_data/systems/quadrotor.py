@@ -160,8 +160,8 @@ class PlanarQuadrotor(TaskSystem):
 
     goal_is_a_point = False  # success is passing the x mark, at any y
 
-    # `eval --dynamics mujoco`: the full 6-DoF quadrotor (rotor thrusts, attitude and altitude loops) of worlds(),
-    # its ToF and optical-flow readings noisy
+    # The sim-to-real stand-in of Sec. IV-D: the policy meets the full 6-DoF body (the attitude loop's lag) and
+    # noisy ToF and optical-flow readings, which the 4D model and its analytic sensors never show it.
     mujoco_world = "mujoco"
     mujoco_sensor_noise = (TOF_NOISE_M, VELOCITY_NOISE_M_S)
 

@@ -142,6 +142,8 @@ class Quadruped(TaskSystem):
         """The robot's MuJoCo world, whose states are this system's (reordered): the same steps as ``step``."""
         return {"mujoco": lambda: self.world}
 
+    mujoco_world = "mujoco"  # its only world (the default evaluation worlds are overridden below all the same)
+
     def evaluation_worlds(self):
         """The robot is MuJoCo already, with its own LiDAR: ``--dynamics mujoco`` evaluates the same world and
         sensors as the default."""

@@ -132,6 +132,14 @@ class TaskSystem(System):
                 "mujoco": lambda scene, seed: WorldPlant(self, self.worlds()[self.mujoco_world](),
                                                          self.mujoco_sensors(scene, seed))}
 
+    def evaluation_world(self, name: str) -> Callable[[Scene, int], object]:
+        """The entry ``name`` of ``evaluation_worlds()``; any other name is a one-line error listing them."""
+        worlds = self.evaluation_worlds()
+        if name not in worlds:
+            raise SafegilError(f"dynamics {name!r} is not offered by system {self.name!r}; choose one of: "
+                               f"{', '.join(worlds)}")
+        return worlds[name]
+
     def recording_extras(self, states: np.ndarray) -> dict:
         """What recordings show beyond the path, rays and disturbance, from states (T, nx): ``outline`` (T, P, 2) the
         body drawn in the plane, ``series`` {name: (T,)} more plots, ``model_view`` a 3D robot (see

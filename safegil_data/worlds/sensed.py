@@ -62,6 +62,11 @@ class WorldPlant:
         if self.world is not self.system:
             self.world.close()
 
+    def describe(self) -> dict:
+        """What an evaluation ran in, for its metrics: the world (a simulator describes itself) and the sensors."""
+        world = {"name": "model"} if self.world is self.system else self.world.describe()
+        return {"world": world, "sensors": type(self.sensors).__name__}
+
 
 class ModelPlant(WorldPlant):
     """The world the data came from by default: the system's own model, seen by its analytic sensors."""

@@ -80,4 +80,6 @@ def test_the_foreach_adam_preset_steps_bit_identically_to_torchs_single_tensor_a
     multi = trained(preset.build)
     assert preset.build([torch.nn.Parameter(torch.zeros(1))]).defaults["foreach"] is True
     assert all(torch.equal(a, b) for a, b in zip(loop, multi, strict=True))
-    assert not torch.equal(loop[0], trained(lambda p: torch.optim.Adam(p, lr=1e-3))[0])  # the test can tell
+    # the comparison can tell implementations apart: the fused Adam rounds differently
+    assert not torch.equal(loop[0], trained(lambda p: torch.optim.Adam(p, lr=3e-3, weight_decay=weight_decay,
+                                                                        fused=True))[0])

@@ -85,7 +85,7 @@ TASK_SYSTEMS = system_names(tasks_only=True)
 
 @pytest.mark.parametrize("name", TASK_SYSTEMS)
 def test_every_evaluation_world_runs_in_a_registered_world_and_senses_as_the_system_observes(name):
-    """Evaluation has no dynamics of its own: each --dynamics choice steps like the world of the same episodes."""
+    """Evaluation has no dynamics of its own: each --dynamics choice steps as its registered world does."""
     system = make_system(name)
     scene = system.track_scene() if system.track_bound else system.sample_scene(np.random.default_rng(0))
     starts = system.evaluation_starts(scene, 2)
@@ -103,8 +103,11 @@ def test_every_evaluation_world_runs_in_a_registered_world_and_senses_as_the_sys
         assert nxt.shape == x.shape and nxt.dtype == x.dtype and torch.isfinite(nxt).all(), dynamics
         assert obs.shape == (2, system.n_obs) and margin.shape == (2,), dynamics
         if plant.world is system:  # the model: one of the system's own steps
-            torch.testing.assert_close(nxt, system.step(x, u))
-        else:  # the world that collection runs in under the same name
+            assert torch.equal(nxt, system.step(x, u)), dynamics
+        else:  # the world that collection runs in under the same name, stepped from the same states
             registered = system.worlds()[system.mujoco_world]()
-            assert (type(plant.world), plant.world.name) == (type(registered), registered.name), dynamics
-            registered.close()
+            try:
+                expected = registered.project(registered.step(registered.lift(x), u)).to(x.dtype)
+            finally:
+                registered.close()
+            assert torch.equal(nxt, expected), dynamics

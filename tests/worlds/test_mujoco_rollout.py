@@ -1,8 +1,8 @@
 """The MuJoCo black box behind the adversary: the 6-DoF quadrotor rolled out by mujoco.rollout.
 
-Oracles: the kernel's closed loop equals the evaluation plant's own step loop; B states at once equal one at a
-time; a fixed seed gives the same d*; and where the geometry leaves no doubt, the full-order adversary pushes
-the way the 4D model's does.
+Oracles: an evaluation stepped in the world one command at a time equals one rollout of the whole horizon; B states
+at once equal one at a time; a fixed seed gives the same d*; and where the geometry leaves no doubt, the full-order
+adversary pushes the way the 4D model's does.
 """
 
 import numpy as np
