@@ -6,7 +6,8 @@ as the 6-DoF MuJoCo quadrotor), so no dynamics exist for evaluation alone. A pla
 - ``reset(starts, seed=None)``: the episodes' task states (B, nx); a seed restarts the sensors' noise,
 - ``step(x, u, rows) -> x'``: one control step of the episodes ``rows`` still running (A of the B),
 - ``sense(x, scenes, goals, rows) -> (obs (A, n_obs), margin (A,))``,
-- ``close()``: frees what the world holds (a simulator's thread pool).
+- ``close()``: frees what the world holds (a simulator's thread pool),
+- ``describe()``: the world and sensors, for the evaluation's metrics.
 
 A world other than the model keeps its own states (B, width): the full physics state and the controller's memory,
 of which the task state x is only a projection, so an episode in it is the simulator's trajectory, not the model's
