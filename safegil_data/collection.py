@@ -23,7 +23,7 @@ from safegil_data.mppi import MPPIConfig
 from safegil_data.registry import make_track_aware_system, system_names
 from safegil_data.scenes import Scene, SceneBatch, load_scene, validate_task_scene
 from safegil_data.systems.base import WorldState
-from safegil_data.systems.task import ExpertConfig, TaskSystem
+from safegil_data.systems.task import ExpertConfig, TaskSystem, offered
 
 TERMINATIONS = ("collision", "success", "timeout")
 MAX_EPISODES = 100_000  # per collection (per round for DAgger): far beyond any study, far below running out of memory
@@ -76,13 +76,8 @@ class CollectionConfig:
         for key in ("adversary_dynamics", "dynamics"):
             if getattr(self, key) is None:
                 object.__setattr__(self, key, system.default_dynamics)
-        if self.adversary_dynamics not in choices:
-            raise SafegilError(f"adversary dynamics {self.adversary_dynamics!r} is not offered by system "
-                               f"{self.system!r}; choose one of: {', '.join(choices)}")
-        worlds = system.worlds()
-        if self.dynamics not in worlds:
-            raise SafegilError(f"dynamics {self.dynamics!r} is not offered by system {self.system!r}; choose one of: "
-                               f"{', '.join(worlds)}")
+        offered(choices, self.adversary_dynamics, "adversary dynamics", self.system)
+        offered(system.worlds(), self.dynamics, "dynamics", self.system)
         if self.compile and self.adversary_dynamics != "model":  # the name only: nothing is built before this
             raise SafegilError(f"--compile compiles a torch model's rollout; adversary dynamics "
                                f"{self.adversary_dynamics!r} is a simulator: drop --compile")

@@ -24,6 +24,7 @@ from safegil_data.collection import TERMINATIONS, Episode
 from safegil_data.dataset_files import RECORDING, SAFEGIL_DIR
 from safegil_data.errors import SafegilError
 from safegil_data.outputs import write_json
+from safegil_data.patching import swapped
 from safegil_data.systems.task import TaskSystem
 
 EPISODE_PREFIX = "safegil/"  # extra columns of meta/episodes/*.parquet
@@ -74,13 +75,9 @@ def state_only_fast_path(features: dict) -> Iterator[None]:
     if any(ft["dtype"] in ("image", "video") for ft in features.values()):
         yield
         return
-    originals = writer.embed_images, arrow_dataset.generate_fingerprint
-    writer.embed_images = lambda dataset: dataset
-    arrow_dataset.generate_fingerprint = lambda dataset: generate_random_fingerprint()
-    try:
+    with swapped(writer, "embed_images", lambda dataset: dataset), \
+            swapped(arrow_dataset, "generate_fingerprint", lambda dataset: generate_random_fingerprint()):
         yield
-    finally:
-        writer.embed_images, arrow_dataset.generate_fingerprint = originals
 
 
 # Columns only some methods' episodes have, and what a merge stores for the other episodes (JSON null).

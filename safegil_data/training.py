@@ -34,6 +34,8 @@ import torch
 from torch.utils.data import Dataset
 from torch.utils.data._utils.collate import default_collate_fn_map
 
+from safegil_data.patching import swapped
+
 
 class CollatedBatch(dict):
     """A batch that is already collated: ``default_collate`` passes it through."""
@@ -119,16 +121,6 @@ class InMemoryFrames(Dataset):
         return [batch]
 
 
-@contextlib.contextmanager
-def _swapped(module, name: str, value) -> Iterator[None]:
-    original = getattr(module, name)
-    setattr(module, name, value)
-    try:
-        yield
-    finally:
-        setattr(module, name, original)
-
-
 def _per_step_package_checks():
     """(module, name) of the package checks that accelerate repeats on every optimizer step, each an ``importlib``
     search of ``sys.path`` (docs/benchmarks.md has what they cost): ``is_lomo_available`` twice in its optimizer's
@@ -159,8 +151,8 @@ def lerobot_training_data(fast: bool = True) -> Iterator[None]:
         return train, held_out
 
     with contextlib.ExitStack() as stack:
-        stack.enter_context(_swapped(lerobot_train, "make_train_eval_datasets", prepared))
-        stack.enter_context(_swapped(lerobot_train, "EpisodeAwareSampler", _episode_aware_sampler_class()))
+        stack.enter_context(swapped(lerobot_train, "make_train_eval_datasets", prepared))
+        stack.enter_context(swapped(lerobot_train, "EpisodeAwareSampler", _episode_aware_sampler_class()))
         for module, name in _per_step_package_checks():
-            stack.enter_context(_swapped(module, name, functools.cache(getattr(module, name))))
+            stack.enter_context(swapped(module, name, functools.cache(getattr(module, name))))
         yield

@@ -17,6 +17,15 @@ from safegil_data.scenes import Scene, SceneBatch
 from safegil_data.systems.base import System
 
 
+def offered(choices: dict, name: str, what: str, system: str):
+    """``choices[name]``, where ``choices`` is what a system offers by name (its worlds, its adversary's dynamics);
+    any other name is a one-line error naming ``what`` was asked for and listing the choices."""
+    if name not in choices:
+        raise SafegilError(f"{what} {name!r} is not offered by system {system!r}; choose one of: "
+                           f"{', '.join(choices)}")
+    return choices[name]
+
+
 @dataclass(frozen=True)
 class TaskBatch:
     """Per-episode task data for B episodes: goals (B, 2) m and cost-to-go fields (B, rows, cols) m."""
@@ -134,11 +143,7 @@ class TaskSystem(System):
 
     def evaluation_world(self, name: str) -> Callable[[Scene, int], object]:
         """The entry ``name`` of ``evaluation_worlds()``; any other name is a one-line error listing them."""
-        worlds = self.evaluation_worlds()
-        if name not in worlds:
-            raise SafegilError(f"dynamics {name!r} is not offered by system {self.name!r}; choose one of: "
-                               f"{', '.join(worlds)}")
-        return worlds[name]
+        return offered(self.evaluation_worlds(), name, "dynamics", self.name)
 
     def recording_extras(self, states: np.ndarray) -> dict:
         """What recordings show beyond the path, rays and disturbance, from states (T, nx): ``outline`` (T, P, 2) the
