@@ -73,10 +73,10 @@ def run(config: CollectConfig) -> Path:
                        inputs=[config.collection.scene, config.collection.track],
                        resume=None if on_policy else config.resume) as root:
         journal = None if on_policy else EpisodeJournal(root.parent / JOURNAL, _journal_key(config, resolved))
-        output = DatasetOutput(root, config.resolved_repo_id, system, resolved.task, fast=config.fast_write,
-                               recording_id=recording_id(config, resolved) if config.record else None)
-        summary = output.summary
-        try:
+        with DatasetOutput(root, config.resolved_repo_id, system, resolved.task, fast=config.fast_write,
+                           recording_id=recording_id(config, resolved) if config.record else None) as output:
+            summary = output.summary
+
             def on_episode(episode: Episode) -> None:
                 if journal is not None:
                     journal.add(episode)  # first: once journaled, a kill -9 cannot lose it
@@ -106,8 +106,6 @@ def run(config: CollectConfig) -> Path:
                     else:
                         collect(config.collection, on_episode=on_episode, on_step=counts.step,
                                 on_finish=counts.finish, start=len(done))
-        finally:
-            output.close()
         extra = {method_info(config.collection.method).settings: dataclasses.asdict(config.rounds_settings)} \
             if on_policy else {}
         output.finish({**resolved.to_dict(), "repo_id": config.resolved_repo_id, "system": system.describe(),
@@ -143,12 +141,9 @@ def _collect_rounds(config: CollectConfig, system: TaskSystem, task: str, counts
 
     def train(aggregate: list[Episode], round_index: int):
         data = scratch / f"round_{round_index}" / "data"
-        writer = DatasetWriter(data, config.resolved_repo_id, system, task, fast=True)
-        try:
+        with DatasetWriter(data, config.resolved_repo_id, system, task, fast=True) as writer:
             for episode in aggregate:
                 writer.add(episode)
-        finally:
-            writer.close()
         (data / SAFEGIL_DIR).mkdir(exist_ok=True)
         write_json(data / SAFEGIL_DIR / "config.json", {"repo_id": config.resolved_repo_id,
                                                         "config": {"system": system.name, "method": info.name}})

@@ -155,17 +155,14 @@ def run(config: EditConfig) -> Path:
                                "seed": first["config"]["seed"] if len({o["seed"] for o in origins}) == 1 else None},
                     "d_bar_max_fraction": d_bars.pop() if len(d_bars) == 1 else None, "edit": edit}
         content = hashlib.sha256(json.dumps(edit, sort_keys=True).encode()).hexdigest()[:12]
-        output = DatasetOutput(root, repo_id, system, first["task"],
-                               recording_id=f"{repo_id}-{content}" if config.record else None)
-        output.summary["edit"] = config.operation
-        try:
+        with DatasetOutput(root, repo_id, system, first["task"],
+                           recording_id=f"{repo_id}-{content}" if config.record else None) as output:
+            output.summary["edit"] = config.operation
             with progress_bar(f"edit {config.operation}", total=len(rows), unit="episodes") as advance:
                 for episode, metadata in rows:
                     episode.index = output.summary["episodes"]
                     output.add(episode, metadata)
                     advance(1)
-        finally:
-            output.close()
         output.finish(recorded, resolved, edit=edit)
     return config.out_dir
 

@@ -162,11 +162,28 @@ class DatasetWriter:
         self.count += 1
 
     def close(self) -> None:
+        """Finalize the dataset: it is complete."""
         try:
             self.dataset.finalize()
         finally:
             self._fast.__exit__(None, None, None)
         sort_stats_keys(self.root)
+
+    def abandon(self) -> None:
+        """Release the writer after an error or an interrupt without finishing the dataset. Its files go with the
+        staging area, and they may be cut mid-write (a SIGTERM during ``save_episode``), so nothing here may raise
+        and hide what stopped the run."""
+        try:
+            with contextlib.suppress(Exception):
+                self.dataset.finalize()  # closes its open parquet files
+        finally:
+            self._fast.__exit__(None, None, None)
+
+    def __enter__(self) -> DatasetWriter:
+        return self
+
+    def __exit__(self, kind, error, traceback) -> None:
+        self.close() if kind is None else self.abandon()
 
 
 def sort_stats_keys(root: Path) -> None:
@@ -197,7 +214,7 @@ class DatasetOutput:
                 self.recorder = CollectionRecorder(self.root / SAFEGIL_DIR / RECORDING, recording_id,
                                                    system.control_names, model_view=system.has_model_view)
         except BaseException:
-            self.writer.close()
+            self.writer.abandon()
             raise
         self.started = time.perf_counter()  # after lerobot's import (seconds), which is not the stage's work
 
@@ -210,7 +227,7 @@ class DatasetOutput:
             self.recorder.add_system_episode(self.system, episode)
 
     def close(self) -> None:
-        """Finalize the dataset and the recording (also after an error: the staging area is then removed)."""
+        """Finalize the dataset and the recording: both are complete."""
         try:
             self.writer.close()
         finally:
@@ -218,6 +235,21 @@ class DatasetOutput:
                 self.recorder.close()
         seconds = time.perf_counter() - self.started
         self.summary.update(seconds=seconds, frames_per_s=self.summary["frames"] / seconds)
+
+    def abandon(self) -> None:
+        """Release the dataset and the recording after an error or an interrupt (see ``DatasetWriter.abandon``)."""
+        try:
+            self.writer.abandon()
+        finally:
+            if self.recorder is not None:
+                with contextlib.suppress(Exception):
+                    self.recorder.close()
+
+    def __enter__(self) -> DatasetOutput:
+        return self
+
+    def __exit__(self, kind, error, traceback) -> None:
+        self.close() if kind is None else self.abandon()
 
     def finish(self, config: dict, resolved, edit: dict | None = None) -> None:
         """``config``: what safegil/config.json records; ``resolved``: the collection the card describes."""
@@ -228,12 +260,9 @@ class DatasetOutput:
 
 def write_episodes(root: Path, repo_id: str, system: TaskSystem, task: str, episodes: Iterable[Episode], *,
                    fast: bool = True) -> Path:
-    writer = DatasetWriter(root, repo_id, system, task, fast=fast)
-    try:
+    with DatasetWriter(root, repo_id, system, task, fast=fast) as writer:
         for episode in episodes:
             writer.add(episode)
-    finally:
-        writer.close()
     return root
 
 

@@ -6,6 +6,7 @@ import pytest
 from safegil_data.collection import CollectionConfig, collect
 from safegil_data.dataset import (
     FRAME_FEATURES,
+    DatasetWriter,
     differing_files,
     features_for,
     quiet_lerobot,
@@ -91,3 +92,20 @@ def test_features_describe_the_system():
     features = features_for(system)
     assert features["observation.state"]["shape"] == (10,) and features["action"]["names"] == ["roll_rad",
                                                                                                  "pitch_rad"]
+
+
+def test_an_interrupt_mid_write_is_what_propagates_and_the_writer_lets_go(tmp_path, episodes):
+    """A SIGTERM during ``save_episode`` can leave meta/stats.json cut short; releasing the writer then must not
+    read it and raise a JSONDecodeError in place of the interrupt (the CLI would exit 1, not 143)."""
+    import datasets.arrow_dataset as arrow_dataset
+    import lerobot.datasets.dataset_writer as lerobot_writer
+
+    patched = lerobot_writer.embed_images, arrow_dataset.generate_fingerprint
+    root = tmp_path / "cut"
+    with pytest.raises(KeyboardInterrupt), DatasetWriter(root, "local/test", make_system("unicycle"), "drive") as w:
+        w.add(episodes[0])
+        assert lerobot_writer.embed_images is not patched[0]  # the fast path is on while writing
+        (root / "meta" / "stats.json").write_text('{"action": {"min": [0.0,')
+        raise KeyboardInterrupt
+    assert (lerobot_writer.embed_images, arrow_dataset.generate_fingerprint) == patched
+    assert (root / "meta" / "stats.json").read_text() == '{"action": {"min": [0.0,'  # left as it was, not finished

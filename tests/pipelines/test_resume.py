@@ -79,6 +79,6 @@ def test_an_interrupted_run_keeps_its_finished_episodes_for_resume(tmp_path, sig
     assert proc.poll() is None
     proc.send_signal(sig)
     _, err = proc.communicate()
-    assert proc.returncode == 143 and "rerun with --resume" in err
+    assert proc.returncode == 143 and "rerun with --resume" in err, err[-3000:]
     (area,) = tmp_path.glob(".t.partial-*")
     assert list((area / "journal").glob("episode-*.pkl")) and not (tmp_path / "t").exists()
