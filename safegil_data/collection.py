@@ -15,6 +15,7 @@ from typing import Protocol
 import numpy as np
 import torch
 
+from safegil_data.engine import run_episodes
 from safegil_data.errors import SafegilError, check_device
 from safegil_data.injectors import make_injector
 from safegil_data.methods import method_info
@@ -235,6 +236,58 @@ def collect(config: CollectionConfig, on_episode: Callable[[Episode], None] | No
     return episodes
 
 
+class _ExpertStep:
+    """One step of Algorithm 1 for the running episodes: observe, the expert's label, the disturbance (or the
+    actor's command), record, then the world advances under the applied command."""
+
+    def __init__(self, system: TaskSystem, expert, injector, randoms: list[_EpisodeRandom], max_steps: int,
+                 actor: Actor | None, world, starts: torch.Tensor) -> None:
+        self.system, self.expert, self.injector, self.randoms = system, expert, injector, randoms
+        self.actor, self.world = actor, world
+        count = len(randoms)
+        self.buffers = {  # (E, T, ...) what each episode's frames hold
+            "observation": np.zeros((count, max_steps, system.n_obs), np.float32),
+            "state": np.zeros((count, max_steps, system.nx), np.float32),
+            "action": np.zeros((count, max_steps, system.nu), np.float32),
+            "disturbance": np.zeros((count, max_steps, system.nu), np.float32),
+            "applied_action": np.zeros((count, max_steps, system.nu), np.float32),
+            "safety_margin": np.zeros((count, max_steps), np.float32),
+            "disturbance_bound": np.zeros((count, max_steps, system.nu), np.float32),
+        }
+        self.plan = expert.initial_plan(count)  # (A, H, nu)
+        self.inj_state = injector.initial_state(count)
+        self.full = None if world is None else world.lift(starts)  # (A, width) the simulator's states, in one
+
+    def step(self, t, x, active, scenes, task):
+        system, rows = self.system, active.tolist()
+        obs = system.observe(x, scenes, task.goals)  # (A, n_obs)
+        margin = system.margin(x[:, None, :], scenes)[:, 0]  # (A,)
+        label, self.plan = self.expert.act(x, scenes, task, self.plan, [self.randoms[i].expert for i in rows])
+        d, bound, self.inj_state = self.injector.disturb(
+            x, scenes, [self.randoms[i].injector for i in rows], self.inj_state,
+            None if self.world is None else WorldState(self.world.name, self.full))
+        if self.actor is not None:
+            applied = system.clip_control(self.actor(x, obs, label, [self.randoms[i].injector for i in rows]))
+            d = applied - label  # (A, nu) how far the actor strayed from the expert
+        else:
+            applied = system.clip_control(label + d)  # (A, nu)
+        for key, value in (("observation", obs), ("state", x), ("action", label), ("disturbance", d),
+                           ("applied_action", applied), ("disturbance_bound", bound)):
+            self.buffers[key][rows, t] = value.cpu().numpy()
+        self.buffers["safety_margin"][rows, t] = margin.cpu().numpy()
+        if self.world is None:
+            nxt = system.step(x, applied)  # (A, nx)
+        else:
+            self.full = self.world.step(self.full, applied)  # (A, width)
+            nxt = self.world.project(self.full).to(x.device)  # (A, nx)
+        return nxt, system.margin(nxt[:, None, :], scenes)[:, 0]
+
+    def keep(self, keep):
+        self.plan = self.plan[keep]
+        self.full = None if self.full is None else self.full[keep.cpu()]
+        self.inj_state = None if self.inj_state is None else self.inj_state[keep]
+
+
 def _run_wave(system: TaskSystem, expert, injector, resolved: ResolvedCollection,
               wave: list[int], seeds: list[int], fixed_scene: Scene | None, device: torch.device,
               on_step: Callable[[int], None] | None, on_finish: Callable[[str], None] | None,
@@ -245,66 +298,10 @@ def _run_wave(system: TaskSystem, expert, injector, resolved: ResolvedCollection
     task_all = system.task_batch(scene_list, device)  # goals (E, 2) and cost-to-go fields
     scenes_all = SceneBatch.from_scenes(scene_list, device=device)
     count, steps = len(wave), resolved.max_steps
-    buffers = {
-        "observation": np.zeros((count, steps, system.n_obs), np.float32),
-        "state": np.zeros((count, steps, system.nx), np.float32),
-        "action": np.zeros((count, steps, system.nu), np.float32),
-        "disturbance": np.zeros((count, steps, system.nu), np.float32),
-        "applied_action": np.zeros((count, steps, system.nu), np.float32),
-        "safety_margin": np.zeros((count, steps), np.float32),
-        "disturbance_bound": np.zeros((count, steps, system.nu), np.float32),
-    }
-    lengths = np.zeros(count, np.int64)
-    termination = [""] * count
-    final = np.zeros((count, system.nx), np.float32)
-
-    active = torch.arange(count, device=device)  # (A,) wave positions still running
-    x = torch.from_numpy(starts).to(device)  # (A, nx)
-    plan = expert.initial_plan(count)  # (A, H, nu)
-    inj_state = injector.initial_state(count)
-    full = None if world is None else world.lift(x)  # (A, width) the simulator's states, when the episodes run in one
-    for t in range(steps):
-        rows = active.tolist()
-        scenes = scenes_all.index(active)
-        task = task_all.index(active)
-        obs = system.observe(x, scenes, task.goals)  # (A, n_obs)
-        margin = system.margin(x[:, None, :], scenes)[:, 0]  # (A,)
-        label, plan = expert.act(x, scenes, task, plan, [randoms[i].expert for i in rows])  # (A, nu)
-        d, bound, inj_state = injector.disturb(x, scenes, [randoms[i].injector for i in rows], inj_state,
-                                               None if world is None else WorldState(world.name, full))
-        if actor is not None:
-            applied = system.clip_control(actor(x, obs, label, [randoms[i].injector for i in rows]))  # (A, nu)
-            d = applied - label  # (A, nu) how far the actor strayed from the expert
-        else:
-            applied = system.clip_control(label + d)  # (A, nu)
-        for key, value in (("observation", obs), ("state", x), ("action", label), ("disturbance", d),
-                           ("applied_action", applied), ("disturbance_bound", bound)):
-            buffers[key][rows, t] = value.cpu().numpy()
-        buffers["safety_margin"][rows, t] = margin.cpu().numpy()
-        if world is None:
-            x = system.step(x, applied)  # (A, nx)
-        else:
-            full = world.step(full, applied)  # (A, width)
-            x = world.project(full).to(device)  # (A, nx)
-        end = system.step_end(x, system.margin(x[:, None, :], scenes)[:, 0], task.goals, t + 1, steps)
-        done = end.done  # (A,)
-        if on_step is not None:
-            on_step(len(rows))
-        if bool(done.any()):
-            x_np = x.cpu().numpy()
-            for j in torch.nonzero(done)[:, 0].tolist():
-                i = rows[j]
-                lengths[i] = t + 1
-                final[i] = x_np[j]
-                termination[i] = end.termination(j)
-                if on_finish is not None:
-                    on_finish(termination[i])
-            keep = torch.nonzero(~done)[:, 0]  # (A',)
-            active, x, plan = active[keep], x[keep], plan[keep]
-            full = None if full is None else full[keep.cpu()]
-            inj_state = None if inj_state is None else inj_state[keep]
-        if active.numel() == 0:
-            break
+    x = torch.from_numpy(starts).to(device)  # (E, nx)
+    record = _ExpertStep(system, expert, injector, randoms, steps, actor, world, x)
+    ends = run_episodes(system, x, scenes_all, task_all, steps, record, on_step=on_step, on_finish=on_finish)
+    lengths, termination, final = ends.lengths, ends.terminations, ends.final_states.astype(np.float32)
     return [Episode(index=wave[i], seed=seeds[wave[i]], scene=scene_list[i], termination=termination[i],
-                    **{k: v[i, : lengths[i]].copy() for k, v in buffers.items()}, final_state=final[i])
+                    **{k: v[i, : lengths[i]].copy() for k, v in record.buffers.items()}, final_state=final[i])
             for i in range(count)]

@@ -9,6 +9,7 @@ from typing import Protocol
 import numpy as np
 import torch
 
+from safegil_data.engine import run_episodes
 from safegil_data.errors import SafegilError
 from safegil_data.mppi import MPPIAdversary, MPPIConfig, shift_warm_start
 from safegil_data.scenes import Scene, SceneBatch
@@ -167,6 +168,39 @@ class Rollouts:
     actions: list[np.ndarray]  # per rollout (T, nu)
 
 
+class _PolicyStep:
+    """One step of a policy in a plant: act on the last observation, the plant advances and senses; records each
+    episode's observations, commands, states, distance travelled and least margin."""
+
+    def __init__(self, system: TaskSystem, controller: Controller, plant, starts: np.ndarray,
+                 obs: torch.Tensor) -> None:
+        self.system, self.controller, self.plant, self.obs = system, controller, plant, obs  # obs (A, n_obs)
+        batch = len(starts)
+        self.states = [[s] for s in starts]
+        self.observations: list[list] = [[] for _ in range(batch)]
+        self.actions: list[list] = [[] for _ in range(batch)]
+        self.min_margin, self.distance = np.full(batch, np.inf, np.float32), np.zeros(batch, np.float32)
+
+    def step(self, t, x, active, scenes, task):
+        if hasattr(self.controller, "select"):
+            self.controller.select(active)
+        u = self.system.clip_control(self.controller(x, self.obs, scenes, task))  # (A, nu)
+        nxt = self.plant.step(x, u, active)  # (A, nx)
+        obs_next, margin_next = self.plant.sense(nxt, scenes, task.goals, active)
+        x_np, n_np, o_np, u_np, m_np = (v.cpu().numpy() for v in (x, nxt, self.obs, u, margin_next))
+        for j, i in enumerate(active.tolist()):
+            self.observations[i].append(o_np[j])
+            self.actions[i].append(u_np[j])
+            self.states[i].append(n_np[j])
+            self.distance[i] += float(np.hypot(*(n_np[j, :2] - x_np[j, :2])))
+            self.min_margin[i] = min(self.min_margin[i], float(m_np[j]))
+        self.obs = obs_next
+        return nxt, margin_next
+
+    def keep(self, keep):
+        self.obs = self.obs[keep]
+
+
 def rollout(system: TaskSystem, controller: Controller, starts: np.ndarray, scene: Scene, max_steps: int,
             device: str = "cpu", plant=None) -> Rollouts:
     """Run all starts at once until each collides, succeeds or times out.
@@ -181,39 +215,10 @@ def rollout(system: TaskSystem, controller: Controller, starts: np.ndarray, scen
     scenes_all = SceneBatch.from_scenes([scene] * batch, device=device)
     task_all = system.task_batch([scene], device)
     task_all = TaskBatch(task_all.goals.expand(batch, -1), task_all.fields.expand(batch, -1, -1))
-    x = torch.from_numpy(starts).to(device)  # (A, nx)
-    active = torch.arange(batch, device=device)
-    states = [[s] for s in starts]
-    observations: list[list] = [[] for _ in range(batch)]
-    actions: list[list] = [[] for _ in range(batch)]
-    outcome, steps = [""] * batch, np.zeros(batch, np.int64)
-    min_margin, distance = np.full(batch, np.inf, np.float32), np.zeros(batch, np.float32)
-
-    obs, _ = plant.sense(x, scenes_all, task_all.goals, active)
-    for t in range(max_steps):
-        rows = active.tolist()
-        scenes, task = scenes_all.index(active), task_all.index(active)
-        if hasattr(controller, "select"):
-            controller.select(active)
-        u = system.clip_control(controller(x, obs, scenes, task))  # (A, nu)
-        nxt = plant.step(x, u, active)  # (A, nx)
-        obs_next, margin_next = plant.sense(nxt, scenes, task.goals, active)
-        x_np, n_np, o_np, u_np, m_np = (v.cpu().numpy() for v in (x, nxt, obs, u, margin_next))
-        for j, i in enumerate(rows):
-            observations[i].append(o_np[j])
-            actions[i].append(u_np[j])
-            states[i].append(n_np[j])
-            distance[i] += float(np.hypot(*(n_np[j, :2] - x_np[j, :2])))
-            min_margin[i] = min(min_margin[i], float(m_np[j]))
-        end = system.step_end(nxt, margin_next, task.goals, t + 1, max_steps)
-        done = end.done
-        for j in torch.nonzero(done)[:, 0].tolist():
-            i = rows[j]
-            outcome[i] = end.termination(j)
-            steps[i] = t + 1
-        keep = torch.nonzero(~done)[:, 0]
-        active, x, obs = active[keep], nxt[keep], obs_next[keep]
-        if active.numel() == 0:
-            break
-    return Rollouts(outcome, steps, min_margin, distance, [np.stack(s) for s in states],
-                    [np.stack(o) for o in observations], [np.stack(a) for a in actions])
+    x = torch.from_numpy(starts).to(device)  # (B, nx)
+    obs, _ = plant.sense(x, scenes_all, task_all.goals, torch.arange(batch, device=device))
+    record = _PolicyStep(system, controller, plant, starts, obs)
+    ends = run_episodes(system, x, scenes_all, task_all, max_steps, record)
+    return Rollouts(ends.terminations, ends.lengths, record.min_margin, record.distance,
+                    [np.stack(s) for s in record.states],
+                    [np.stack(o) for o in record.observations], [np.stack(a) for a in record.actions])
