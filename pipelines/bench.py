@@ -371,15 +371,17 @@ class TrainBenchConfig:
     fast_steps: int = 1000  # optimizer steps timed on the fast path (each measurement)
     default_frames: int = 8192  # lerobot's default path is timed over this many frames (steps = frames / batch)
     repeats: int = 3  # each rate is the best of this many measurements (the machine's speed drifts)
+    threads: int = 1  # torch's CPU threads while training (safegil train's --threads), for both paths
     seed: int = 0
     overwrite: bool = False
 
     def __post_init__(self) -> None:
         if not self.batches or min(self.batches) < 1:
             raise SafegilError(f"batches={self.batches} must be one or more sizes >= 1")
-        if min(self.episodes, self.fast_steps, self.default_frames, self.repeats) < 1:
+        if min(self.episodes, self.fast_steps, self.default_frames, self.repeats, self.threads) < 1:
             raise SafegilError(f"episodes={self.episodes}, fast_steps={self.fast_steps}, default_frames="
-                               f"{self.default_frames} and repeats={self.repeats} must be >= 1")
+                               f"{self.default_frames}, repeats={self.repeats} and threads={self.threads} must be "
+                               ">= 1")
 
 
 def run_train(config: TrainBenchConfig) -> Path:
@@ -397,7 +399,8 @@ def run_train(config: TrainBenchConfig) -> Path:
         out = stage / "runs" / name
         start = time.perf_counter()
         train_stage.run(train_stage.TrainConfig(dataset=stage / "dataset", out_dir=out, seeds=(config.seed,),
-                                                steps=steps, batch_size=batch, fast_data=fast, log_freq=0))
+                                                steps=steps, batch_size=batch, fast_data=fast, log_freq=0,
+                                                threads=config.threads))
         elapsed = time.perf_counter() - start
         shutil.rmtree(out)
         return elapsed
@@ -426,7 +429,6 @@ def run_train(config: TrainBenchConfig) -> Path:
         shutil.rmtree(stage / "dataset")
         shutil.rmtree(stage / "runs", ignore_errors=True)
         write_json(stage / "bench_train.json", {"rows": rows, "config": to_jsonable(config),
-                                                "threads": torch.get_num_threads(),
                                                 "dataset": f"quadrotor, method none, {config.episodes} episodes"})
     return config.out_dir
 
@@ -439,11 +441,14 @@ def train_command(
     episodes: Annotated[int, typer.Option(help="Quadrotor demonstrations in the benchmark dataset.")] = 80,
     fast_steps: Annotated[int, typer.Option(help="Steps timed on the fast path per measurement.")] = 1000,
     repeats: Annotated[int, typer.Option(help="Measurements per path and batch; each keeps its best.")] = 3,
+    threads: Annotated[int, typer.Option(help="Torch CPU threads while training, for both paths (as train's "
+                                              "--threads).")] = 1,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
 ) -> None:
     """Training steps/s through lerobot's loop: safegil's in-memory batches vs lerobot's per-item loading."""
     path = run_train(TrainBenchConfig(out_dir=out, batches=int_list("--batches", batches), episodes=episodes,
-                                      fast_steps=fast_steps, repeats=repeats, overwrite=overwrite))
+                                      fast_steps=fast_steps, repeats=repeats, threads=threads,
+                                      overwrite=overwrite))
     r = json.loads((path / "bench_train.json").read_text())
     typer.echo("| batch | safegil steps/s | lerobot default steps/s | speedup |\n|---:|---:|---:|---:|")
     for row in r["rows"]:

@@ -40,6 +40,9 @@ class TrainConfig:
     log_freq: int = 500
     num_workers: int = 0  # lerobot data-loader workers (default path only); each costs seconds to start
     fast_data: bool = True  # state-only datasets: frames in memory, a batch is one indexing operation
+    # torch's CPU threads while a seed trains: this policy's layers are too small to split across cores, so one
+    # thread steps fastest (docs/benchmarks.md); at large batches the count also changes the sums' order
+    threads: int = 1
     episodes: int | None = None  # train on the dataset's first N demonstrations; None = all of them
     method: str = "bc"  # a key of TRAINERS
     gail: GailConfig = field(default_factory=GailConfig)  # method gail only
@@ -71,6 +74,8 @@ class TrainConfig:
             raise SafegilError(f"seeds={','.join(map(str, self.seeds))} must be distinct integers >= 0")
         if self.num_workers < 0:
             raise SafegilError(f"num_workers={self.num_workers} must be >= 0")
+        if self.threads < 1:
+            raise SafegilError(f"threads={self.threads} must be >= 1")
         if self.method not in TRAINERS:
             raise SafegilError(f"method={self.method!r} must be one of {', '.join(TRAINERS)}")
         object.__setattr__(self, "device", check_device(self.device))  # the resolved name is recorded
@@ -203,6 +208,14 @@ class Trainer:
 TRAINERS = {"bc": Trainer(train_one), "gail": Trainer(train_gail_one, gail_settings=True, cpu_only=True)}
 
 
+def train_seed(config: TrainConfig, seed: int, output_dir: Path) -> None:
+    """One seed's policy by ``config.method``, with torch on ``config.threads`` threads."""
+    from safegil_data.patching import torch_threads
+
+    with torch_threads(config.threads):
+        TRAINERS[config.method].train(config, seed, output_dir)
+
+
 def trained_files(config: TrainConfig, seed: int) -> tuple[dict[str, bytes | str], float]:
     """One seed trained in a scratch directory (on a Ray worker): its files (a symlink as its target, a str) by
     relative path, and the wall time."""
@@ -211,7 +224,7 @@ def trained_files(config: TrainConfig, seed: int) -> tuple[dict[str, bytes | str
     with tempfile.TemporaryDirectory(prefix="safegil-train-") as scratch:
         out = Path(scratch) / f"seed_{seed}"
         start = time.perf_counter()
-        TRAINERS[config.method].train(config, seed, out)
+        train_seed(config, seed, out)
         seconds = time.perf_counter() - start
         files: dict[str, bytes | str] = {}
         for folder, dirs, names in os.walk(out):  # does not descend into symlinked directories (checkpoints/last)
@@ -260,7 +273,7 @@ def run(config: TrainConfig) -> Path:
         else:
             for seed in config.seeds:
                 start = time.perf_counter()
-                TRAINERS[config.method].train(config, seed, stage / f"seed_{seed}")
+                train_seed(config, seed, stage / f"seed_{seed}")
                 timings[f"seed_{seed}"] = time.perf_counter() - start
         for seed in config.seeds:
             _record_final_place(stage / f"seed_{seed}", config.out_dir.resolve() / f"seed_{seed}")
@@ -303,6 +316,8 @@ def train_command(
     fast_data: Annotated[bool, typer.Option(help="State-only datasets: batches from frames in memory (the same "
                                                  "batches as lerobot's per-item loading, much faster).")] = True,
     num_workers: Annotated[int, typer.Option(help="Data-loader worker processes (0 = in the main process).")] = 0,
+    threads: Annotated[int, typer.Option(help="Torch CPU threads while a seed trains (1: this policy's layers are "
+                                              "too small to split across cores).")] = 1,
     episodes: Annotated[int | None, typer.Option(help="Train on the dataset's first N demonstrations (default: "
                                                       "all).", show_default=False)] = None,
     method: Annotated[str, typer.Option(help="bc (behavior cloning, lerobot's loop) or gail (PPO on a "
@@ -342,7 +357,7 @@ def train_command(
                            "takes none of them")
     path = run(TrainConfig(dataset=dataset, out_dir=out, seeds=seed_list, steps=steps, batch_size=batch_size,
                            lr=lr, hidden_dims=dims, activation=activation, device=device, num_workers=num_workers,
-                           fast_data=fast_data, episodes=episodes, method=method, overwrite=overwrite,
+                           threads=threads, fast_data=fast_data, episodes=episodes, method=method, overwrite=overwrite,
                            gail=GailConfig(**given), cluster=cluster))
     for ckpt in checkpoints(path):
         typer.echo(f"checkpoint: {ckpt}")

@@ -1,4 +1,5 @@
-"""Scoped patches of other libraries' module attributes: in place for one block, undone on every exit path.
+"""Scoped patches of other libraries' module attributes and settings: in place for one block, undone on every exit
+path.
 
 safegil never patches lerobot, ``datasets`` or accelerate process-wide; where one of their passes does work that a
 state-only dataset does not need, the call that skips it swaps the attribute for its own duration only.
@@ -19,3 +20,16 @@ def swapped(module, name: str, value) -> Iterator[None]:
         yield
     finally:
         setattr(module, name, original)
+
+
+@contextlib.contextmanager
+def torch_threads(count: int) -> Iterator[None]:
+    """torch's intra-op CPU threads are ``count`` within the block, and what they were again after it."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(count)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)

@@ -1,5 +1,6 @@
 """The fast training data path: the same batches as lerobot's default path, hence the same weights."""
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -104,3 +105,29 @@ def test_the_fast_paths_swaps_last_one_block_and_are_undone_on_an_error():
     assert all(getattr(module, name) is original for (module, name), original in zip(places, before, strict=True))
     tasks = TaskStrings(["fly", "fly"])
     assert tasks.to("cpu") is tasks and tasks == ["fly", "fly"]  # accelerate moves it as it is: no per-string walk
+
+
+def test_a_seed_trains_on_the_configured_threads_and_the_process_keeps_its_own(dataset, tmp_path, monkeypatch):
+    seen = []
+
+    def counting(config, seed, output_dir):
+        seen.append(torch.get_num_threads())
+        return train.train_one(config, seed, output_dir)
+
+    monkeypatch.setitem(train.TRAINERS, "bc", train.Trainer(counting))
+    before = torch.get_num_threads()
+    torch.set_num_threads(3)
+    try:
+        for threads in (1, 2):
+            out = train.run(train.TrainConfig(dataset=dataset, out_dir=tmp_path / f"t{threads}", seeds=(0, 1),
+                                              steps=2, batch_size=8, threads=threads))
+            assert torch.get_num_threads() == 3
+            assert json.loads((out / "train.json").read_text())["config"]["threads"] == threads
+        assert seen == [1, 1, 2, 2]
+        from safegil_data.patching import torch_threads
+
+        with pytest.raises(RuntimeError), torch_threads(1):
+            raise RuntimeError
+        assert torch.get_num_threads() == 3
+    finally:
+        torch.set_num_threads(before)
