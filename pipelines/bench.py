@@ -394,13 +394,15 @@ def run_train(config: TrainBenchConfig) -> Path:
     from pipelines import collect as collect_stage
     from pipelines import train as train_stage
     from safegil_data.collection import CollectionConfig
+    from safegil_data.training import quiet_lerobot_training
 
     def seconds(stage: Path, name: str, steps: int, batch: int, fast: bool) -> float:
         out = stage / "runs" / name
         start = time.perf_counter()
-        train_stage.run(train_stage.TrainConfig(dataset=stage / "dataset", out_dir=out, seeds=(config.seed,),
-                                                steps=steps, batch_size=batch, fast_data=fast, log_freq=0,
-                                                threads=config.threads))
+        with quiet_lerobot_training():  # the bench's own bar tells the progress; 19 runs' logs would bury it
+            train_stage.run(train_stage.TrainConfig(dataset=stage / "dataset", out_dir=out, seeds=(config.seed,),
+                                                    steps=steps, batch_size=batch, fast_data=fast, log_freq=0,
+                                                    threads=config.threads))
         elapsed = time.perf_counter() - start
         shutil.rmtree(out)
         return elapsed

@@ -156,3 +156,16 @@ def lerobot_training_data(fast: bool = True) -> Iterator[None]:
         for module, name in _per_step_package_checks():
             stack.enter_context(swapped(module, name, functools.cache(getattr(module, name))))
         yield
+
+
+@contextlib.contextmanager
+def quiet_lerobot_training() -> Iterator[None]:
+    """Within the block, lerobot's ``train()`` logs warnings only and shows no bar: for a caller that runs many
+    short trainings and reports on them itself (``safegil bench train``). lerobot hides its bar inside SLURM; this
+    hides it the same way."""
+    import lerobot.scripts.lerobot_train as lerobot_train
+
+    with swapped(lerobot_train, "init_logging", functools.partial(lerobot_train.init_logging,
+                                                                  console_level="WARNING")), \
+            swapped(lerobot_train, "inside_slurm", lambda: True):
+        yield

@@ -131,3 +131,18 @@ def test_a_seed_trains_on_the_configured_threads_and_the_process_keeps_its_own(d
         assert torch.get_num_threads() == 3
     finally:
         torch.set_num_threads(before)
+
+
+def test_quiet_training_shows_no_log_or_bar_and_the_next_training_does(dataset, tmp_path, capfd):
+    from safegil_data.training import quiet_lerobot_training
+
+    def once(name):
+        train.run(train.TrainConfig(dataset=dataset, out_dir=tmp_path / name, seeds=(0,), steps=2, batch_size=8))
+        captured = capfd.readouterr()
+        return captured.out + captured.err
+
+    with quiet_lerobot_training():
+        quiet = once("quiet")
+    loud = once("loud")
+    assert "INFO" not in quiet and "Training" not in quiet
+    assert "INFO" in loud and "Training" in loud  # lerobot's own log and bar, as `safegil train` shows them
