@@ -196,6 +196,9 @@ reproduce-quadruped: qp-data
 
 qp-study: $(QP_RUNS)
 	$(BIN)/safegil report --runs $(QP)/runs --out $(QP)/report --overwrite
+	$(BIN)/safegil report $(foreach e,test_scene suite,--runs $(QP)/runs/$(e)/expert \
+	  $(foreach m,none mpc-safegil,$(foreach n,$(QP_DEMOS),--runs $(QP)/runs/$(e)/$(m)-$(n))) \
+	  $(foreach n,$(QP_GAIL_DEMOS),--runs $(QP)/runs/$(e)/gail-$(n))) --out $(QP)/report_fig4 --overwrite
 
 # qp-run-<dataset>-<N>: the first N demonstrations of data/<dataset>, QP_SEEDS training seeds, both evaluations.
 qp-eval = $(BIN)/safegil eval --policy $(1) --system quadruped --starts $(QP_STARTS) --out $(QP)/runs/test_scene/$(2) \

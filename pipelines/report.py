@@ -14,7 +14,7 @@ import typer
 from pipelines._cli import one_line_errors
 from safegil_data.errors import SafegilError
 from safegil_data.methods import method_info
-from safegil_data.outputs import check_not_overlapping, staged_output, write_json
+from safegil_data.outputs import check_not_overlapping, staged_output, to_jsonable, write_json
 
 METRICS = ("success_rate", "collision_rate", "timeout_rate", "mean_min_margin_m", "mean_distance_m")
 
@@ -34,12 +34,19 @@ def _order(method: str) -> int:
 
 @dataclass(frozen=True)
 class ReportConfig:
-    runs: Path  # a directory searched recursively for eval metrics.json files
+    # directories searched recursively for eval metrics.json files (one path: one directory), read together: a
+    # figure of chosen runs is the report of those runs (`--runs runs/*/gail-* --runs runs/*/none-*`)
+    runs: tuple[Path, ...] | Path
     out_dir: Path
     overwrite: bool = False
 
     def __post_init__(self) -> None:
-        check_not_overlapping(self.out_dir, [self.runs])
+        runs = (self.runs,) if isinstance(self.runs, str | Path) else tuple(self.runs)
+        if not runs:
+            raise SafegilError("give at least one --runs directory")
+        object.__setattr__(self, "runs", tuple(Path(r) for r in runs))
+        object.__setattr__(self, "out_dir", Path(self.out_dir))
+        check_not_overlapping(self.out_dir, list(self.runs))
 
 
 def collect_rows(runs: Path) -> list[dict]:
@@ -196,10 +203,15 @@ def plot(path: Path, table: list[dict]) -> None:
 
 
 def run(config: ReportConfig) -> Path:
-    rows = collect_rows(config.runs)
+    rows, seen = [], set()
+    for runs in config.runs:
+        for row in collect_rows(runs):
+            if (Path(row["source"]).resolve(), row["seed"], row["method"]) not in seen:  # a run under two --runs
+                seen.add((Path(row["source"]).resolve(), row["seed"], row["method"]))
+                rows.append(row)
     table = aggregate(rows)
-    with staged_output(config.out_dir, overwrite=config.overwrite, inputs=[config.runs]) as stage:
-        write_json(stage / "report.json", {"groups": table, "rows": rows})
+    with staged_output(config.out_dir, overwrite=config.overwrite, inputs=list(config.runs)) as stage:
+        write_json(stage / "report.json", {"groups": table, "rows": rows, "config": to_jsonable(config)})
         (stage / "report.md").write_text(
             "# safegil report\n\nMean ± std over training seeds. Best seed: the seed with the highest success rate "
             "(racing: distance) on that evaluation, fewer collisions on ties; it is selected on the evaluation it "
@@ -210,11 +222,12 @@ def run(config: ReportConfig) -> Path:
 
 @one_line_errors
 def report_command(
-    runs: Annotated[Path, typer.Option(help="Directory with `safegil eval` outputs (searched recursively).")],
+    runs: Annotated[list[Path], typer.Option(help="Directory with `safegil eval` outputs (searched recursively); "
+                                                  "give it several times to report those runs together.")],
     out: Annotated[Path, typer.Option("--out", help="Output directory (report.md, report.json, report.png).")],
     overwrite: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
 ) -> None:
     """Markdown table (mean ± std over seeds, best seed) and plots of collision and success rates."""
-    path = run(ReportConfig(runs=runs, out_dir=out, overwrite=overwrite))
+    path = run(ReportConfig(runs=tuple(runs), out_dir=out, overwrite=overwrite))
     typer.echo((path / "report.md").read_text())
     typer.echo(f"wrote {path}/report.md, report.json, report.png")

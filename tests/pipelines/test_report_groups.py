@@ -33,3 +33,17 @@ def test_one_method_at_several_bounds_is_one_row_per_bound_and_says_which(tmp_pa
 def test_one_bound_per_method_keeps_the_plain_label(tmp_path):
     write_eval(tmp_path / "a", [("mpc-safegil", "MPC-SafeGIL", 2, 0, 0.7, 0.8), ("none", "BC", 1, 0, 0.7, 0.2)])
     assert {row["label"] for row in report.aggregate(report.collect_rows(tmp_path))} == {"BC", "MPC-SafeGIL"}
+
+
+def test_a_report_of_chosen_runs_reads_each_run_once(tmp_path):
+    safegil, bc = ("mpc-safegil", "MPC-SafeGIL", 2), ("none", "BC", 1)
+    write_eval(tmp_path / "runs" / "safegil-80", [(*safegil, 0, 0.7, 0.8), (*safegil, 1, 0.7, 1.0)])
+    write_eval(tmp_path / "runs" / "none-80", [(*bc, 0, 0.7, 0.2)])
+    write_eval(tmp_path / "runs" / "safegil-d0.3-80", [(*safegil, 0, 0.3, 0.4)])
+    chosen = report.run(report.ReportConfig(runs=(tmp_path / "runs" / "safegil-80", tmp_path / "runs" / "none-80",
+                                                  tmp_path / "runs" / "none-80"), out_dir=tmp_path / "chosen"))
+    saved = json.loads((chosen / "report.json").read_text())
+    assert len(saved["rows"]) == 3 and {g["label"] for g in saved["groups"]} == {"BC", "MPC-SafeGIL"}
+    assert saved["config"]["runs"] == [str(tmp_path / "runs" / n) for n in ("safegil-80", "none-80", "none-80")]
+    everything = report.run(report.ReportConfig(runs=tmp_path / "runs", out_dir=tmp_path / "all"))
+    assert len(json.loads((everything / "report.json").read_text())["rows"]) == 4
