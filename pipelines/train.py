@@ -3,6 +3,7 @@ loop (the default), or GAIL (PPO on a discriminator's reward in the system's wor
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import time
@@ -20,6 +21,7 @@ from safegil_data.errors import SafegilError, check_device
 from safegil_data.gail.config import GailConfig
 from safegil_data.mlp import ACTIVATIONS
 from safegil_data.outputs import check_not_overlapping, staged_output, to_jsonable, write_json
+from safegil_data.patching import torch_threads
 from safegil_data.provenance import PROVENANCE, data_provenance
 
 CHECKPOINT = Path("checkpoints") / "last" / "pretrained_model"
@@ -40,9 +42,9 @@ class TrainConfig:
     log_freq: int = 500
     num_workers: int = 0  # lerobot data-loader workers (default path only); each costs seconds to start
     fast_data: bool = True  # state-only datasets: frames in memory, a batch is one indexing operation
-    # torch's CPU threads while a seed trains: this policy's layers are too small to split across cores, so one
-    # thread steps fastest (docs/benchmarks.md); at large batches the count also changes the sums' order
-    threads: int = 1
+    # torch's CPU threads while a seed trains; None: the method's own (Trainer.threads). At large batches the count
+    # also changes the order of sums, so it is recorded
+    threads: int | None = None
     episodes: int | None = None  # train on the dataset's first N demonstrations; None = all of them
     method: str = "bc"  # a key of TRAINERS
     gail: GailConfig = field(default_factory=GailConfig)  # method gail only
@@ -74,11 +76,13 @@ class TrainConfig:
             raise SafegilError(f"seeds={','.join(map(str, self.seeds))} must be distinct integers >= 0")
         if self.num_workers < 0:
             raise SafegilError(f"num_workers={self.num_workers} must be >= 0")
-        if self.threads < 1:
+        if self.threads is not None and self.threads < 1:
             raise SafegilError(f"threads={self.threads} must be >= 1")
         if self.method not in TRAINERS:
             raise SafegilError(f"method={self.method!r} must be one of {', '.join(TRAINERS)}")
         object.__setattr__(self, "device", check_device(self.device))  # the resolved name is recorded
+        if self.threads is None:
+            object.__setattr__(self, "threads", TRAINERS[self.method].threads)
         if TRAINERS[self.method].cpu_only and self.device != "cpu":
             raise SafegilError(f"--method {self.method} trains on the CPU (its world runs there); device "
                                f"{self.device!r} is not supported, pass --device cpu")
@@ -203,16 +207,19 @@ class Trainer:
     train: Callable[[TrainConfig, int, Path], Path]
     gail_settings: bool = False  # takes --env-steps, --gail-envs, --gail-bc-steps
     cpu_only: bool = False  # its world and losses run on the CPU
+    # torch's CPU threads by default (None: the process's). Behavior cloning: one, since the policy's layers are
+    # too small to split across cores (docs/benchmarks.md). GAIL keeps the process's: its world's simulator pool
+    # sizes itself from torch's thread count, and physics is most of its time
+    threads: int | None = None
 
 
-TRAINERS = {"bc": Trainer(train_one), "gail": Trainer(train_gail_one, gail_settings=True, cpu_only=True)}
+TRAINERS = {"bc": Trainer(train_one, threads=1),
+            "gail": Trainer(train_gail_one, gail_settings=True, cpu_only=True)}
 
 
 def train_seed(config: TrainConfig, seed: int, output_dir: Path) -> None:
-    """One seed's policy by ``config.method``, with torch on ``config.threads`` threads."""
-    from safegil_data.patching import torch_threads
-
-    with torch_threads(config.threads):
+    """One seed's policy by ``config.method``, with torch on ``config.threads`` threads (None: the process's)."""
+    with contextlib.nullcontext() if config.threads is None else torch_threads(config.threads):
         TRAINERS[config.method].train(config, seed, output_dir)
 
 
@@ -316,8 +323,9 @@ def train_command(
     fast_data: Annotated[bool, typer.Option(help="State-only datasets: batches from frames in memory (the same "
                                                  "batches as lerobot's per-item loading, much faster).")] = True,
     num_workers: Annotated[int, typer.Option(help="Data-loader worker processes (0 = in the main process).")] = 0,
-    threads: Annotated[int, typer.Option(help="Torch CPU threads while a seed trains (1: this policy's layers are "
-                                              "too small to split across cores).")] = 1,
+    threads: Annotated[int | None, typer.Option(help="Torch CPU threads while a seed trains (default: 1 for bc, "
+                                                     "whose layers are too small to split across cores; the "
+                                                     "process's for gail).", show_default=False)] = None,
     episodes: Annotated[int | None, typer.Option(help="Train on the dataset's first N demonstrations (default: "
                                                       "all).", show_default=False)] = None,
     method: Annotated[str, typer.Option(help="bc (behavior cloning, lerobot's loop) or gail (PPO on a "

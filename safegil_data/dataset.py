@@ -183,7 +183,10 @@ class DatasetWriter:
         return self
 
     def __exit__(self, kind, error, traceback) -> None:
-        self.close() if kind is None else self.abandon()
+        if kind is None:
+            self.close()
+        else:
+            self.abandon()
 
 
 def sort_stats_keys(root: Path) -> None:
@@ -230,9 +233,13 @@ class DatasetOutput:
         """Finalize the dataset and the recording: both are complete."""
         try:
             self.writer.close()
-        finally:
+        except BaseException:  # an interrupt while finishing: the recording only lets go, as in abandon
             if self.recorder is not None:
-                self.recorder.close()
+                with contextlib.suppress(Exception):
+                    self.recorder.close()
+            raise
+        if self.recorder is not None:
+            self.recorder.close()
         seconds = time.perf_counter() - self.started
         self.summary.update(seconds=seconds, frames_per_s=self.summary["frames"] / seconds)
 
@@ -249,7 +256,10 @@ class DatasetOutput:
         return self
 
     def __exit__(self, kind, error, traceback) -> None:
-        self.close() if kind is None else self.abandon()
+        if kind is None:
+            self.close()
+        else:
+            self.abandon()
 
     def finish(self, config: dict, resolved, edit: dict | None = None) -> None:
         """``config``: what safegil/config.json records; ``resolved``: the collection the card describes."""

@@ -46,7 +46,7 @@ def run_episodes(system: TaskSystem, starts: torch.Tensor, scenes_all: SceneBatc
     batch = len(starts)
     lengths = np.zeros(batch, np.int64)
     terminations = [""] * batch
-    final_states = np.zeros((batch, starts.shape[1]), starts.cpu().numpy().dtype)
+    final_states = np.zeros((batch, starts.shape[1]), torch.empty(0, dtype=starts.dtype).numpy().dtype)
     active = torch.arange(batch, device=starts.device)  # (A,) episodes still running
     x = starts  # (A, nx)
     for t in range(max_steps):

@@ -51,7 +51,9 @@ def test_a_batch_ends_each_episode_as_it_would_alone(name):
                              Steer(system, commands[i:i + 1], torch.arange(1)))
         assert together.lengths[i] == alone.lengths[0] and together.terminations[i] == alone.terminations[0]
         np.testing.assert_allclose(together.final_states[i], alone.final_states[0], rtol=1e-5, atol=1e-5)
-    assert sum(steps) == together.lengths.sum() and sorted(finished) == sorted(together.terminations)
+    assert sum(steps) == together.lengths.sum()
+    by_end = sorted(range(5), key=lambda i: (together.lengths[i], i))  # as they end; a step's in batch order
+    assert finished == [together.terminations[i] for i in by_end]
     assert set(together.terminations) <= {"success", "collision", "timeout"} and together.lengths.min() >= 1
 
 

@@ -111,22 +111,28 @@ def test_a_seed_trains_on_the_configured_threads_and_the_process_keeps_its_own(d
     seen = []
 
     def counting(config, seed, output_dir):
-        seen.append(torch.get_num_threads())
-        return train.train_one(config, seed, output_dir)
+        seen.append((config.method, torch.get_num_threads()))
+        if config.method == "bc":
+            train.train_one(config, seed, output_dir)
 
-    monkeypatch.setitem(train.TRAINERS, "bc", train.Trainer(counting))
+    assert train.TrainConfig(dataset=dataset, out_dir=tmp_path / "x").threads == 1  # the registered default
+    monkeypatch.setitem(train.TRAINERS, "bc", train.Trainer(counting, threads=1))
+    monkeypatch.setitem(train.TRAINERS, "gail", train.Trainer(counting, gail_settings=True, cpu_only=True))
     before = torch.get_num_threads()
     torch.set_num_threads(3)
     try:
-        for threads in (1, 2):
-            out = train.run(train.TrainConfig(dataset=dataset, out_dir=tmp_path / f"t{threads}", seeds=(0, 1),
-                                              steps=2, batch_size=8, threads=threads))
+        for name, method, threads in (("bc", "bc", None), ("bc2", "bc", 2), ("gail", "gail", None)):
+            out = train.run(train.TrainConfig(dataset=dataset, out_dir=tmp_path / name, seeds=(0, 1), steps=2,
+                                              batch_size=8, threads=threads, method=method))
             assert torch.get_num_threads() == 3
-            assert json.loads((out / "train.json").read_text())["config"]["threads"] == threads
-        assert seen == [1, 1, 2, 2]
+            recorded = json.loads((out / "train.json").read_text())["config"]["threads"]
+            assert recorded == {"bc": 1, "bc2": 2, "gail": None}[name]  # the count each seed trained on
+        # bc: one thread by default; gail: the process's (its simulator pool sizes itself from it)
+        assert seen == [("bc", 1), ("bc", 1), ("bc", 2), ("bc", 2), ("gail", 3), ("gail", 3)]
         from safegil_data.patching import torch_threads
 
         with pytest.raises(RuntimeError), torch_threads(1):
+            assert torch.get_num_threads() == 1
             raise RuntimeError
         assert torch.get_num_threads() == 3
     finally:
