@@ -112,7 +112,21 @@ def episode_buffer(episode: Episode, episode_index: int, fps: int, task: str) ->
     }
 
 
-class DatasetWriter:
+class FinishOrAbandon:
+    """A writer used in a ``with`` block: ``close`` (the output is complete) when the block ends normally,
+    ``abandon`` (let go, raise nothing) after an error or an interrupt."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, error, traceback) -> None:
+        if kind is None:
+            self.close()
+        else:
+            self.abandon()
+
+
+class DatasetWriter(FinishOrAbandon):
     """Streams finished episodes into a new LeRobot dataset at ``root`` (which must not exist yet)."""
 
     def __init__(self, root: Path, repo_id: str, system: TaskSystem, task: str, *, fast: bool = True) -> None:
@@ -179,15 +193,6 @@ class DatasetWriter:
         finally:
             self._fast.__exit__(None, None, None)
 
-    def __enter__(self) -> DatasetWriter:
-        return self
-
-    def __exit__(self, kind, error, traceback) -> None:
-        if kind is None:
-            self.close()
-        else:
-            self.abandon()
-
 
 def sort_stats_keys(root: Path) -> None:
     """Rewrite meta/stats.json with sorted keys: lerobot builds it from a set, so its key order follows Python's
@@ -199,7 +204,7 @@ def sort_stats_keys(root: Path) -> None:
             json.dump(stats, f, indent=4, ensure_ascii=False, sort_keys=True)
 
 
-class DatasetOutput:
+class DatasetOutput(FinishOrAbandon):
     """What a stage writes for a sequence of episodes, kept in step: the LeRobot dataset, its Rerun recording
     (``recording_id`` None: none) and the summary counts; ``finish`` adds config.json, summary.json and the card."""
 
@@ -234,9 +239,7 @@ class DatasetOutput:
         try:
             self.writer.close()
         except BaseException:  # an interrupt while finishing: the recording only lets go, as in abandon
-            if self.recorder is not None:
-                with contextlib.suppress(Exception):
-                    self.recorder.close()
+            self._let_recording_go()
             raise
         if self.recorder is not None:
             self.recorder.close()
@@ -248,18 +251,12 @@ class DatasetOutput:
         try:
             self.writer.abandon()
         finally:
-            if self.recorder is not None:
-                with contextlib.suppress(Exception):
-                    self.recorder.close()
+            self._let_recording_go()
 
-    def __enter__(self) -> DatasetOutput:
-        return self
-
-    def __exit__(self, kind, error, traceback) -> None:
-        if kind is None:
-            self.close()
-        else:
-            self.abandon()
+    def _let_recording_go(self) -> None:
+        if self.recorder is not None:
+            with contextlib.suppress(Exception):
+                self.recorder.close()
 
     def finish(self, config: dict, resolved, edit: dict | None = None) -> None:
         """``config``: what safegil/config.json records; ``resolved``: the collection the card describes."""
