@@ -135,11 +135,11 @@ def train_one(config: TrainConfig, seed: int, output_dir: Path) -> Path:
     from lerobot.scripts.lerobot_train import train
 
     import policies  # noqa: F401  (registers the plugin)
-    from safegil_data.training import lerobot_training_data
+    from safegil_data.training import lerobot_training_data, one_line_config_log
 
     repo_id, system = dataset_identity(config.dataset)
     policy = _policy_config(config, system)
-    with lerobot_training_data(fast=config.fast_data):
+    with lerobot_training_data(fast=config.fast_data), one_line_config_log():
         train(TrainPipelineConfig(
             dataset=DatasetConfig(repo_id=repo_id, root=str(config.dataset),
                                   episodes=None if config.episodes is None else list(range(config.episodes))),

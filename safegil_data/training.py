@@ -169,3 +169,18 @@ def quiet_lerobot_training() -> Iterator[None]:
                                                                   console_level="WARNING")), \
             swapped(lerobot_train, "inside_slurm", lambda: True):
         yield
+
+
+@contextlib.contextmanager
+def one_line_config_log() -> Iterator[None]:
+    """Within the block, lerobot's ``train()`` logs its configuration as one line instead of its whole dict (about
+    130 lines a seed); the whole of it is still saved as train_config.json in every checkpoint."""
+    import lerobot.scripts.lerobot_train as lerobot_train
+
+    def summary(config: dict) -> str:
+        return (f"lerobot train: policy {config['policy']['type']}, {config['steps']} steps of batch "
+                f"{config['batch_size']}, seed {config['seed']}, dataset {config['dataset']['root']} (the whole "
+                "configuration: train_config.json in each checkpoint)")
+
+    with swapped(lerobot_train, "pformat", summary):
+        yield

@@ -152,3 +152,5 @@ def test_quiet_training_shows_no_log_or_bar_and_the_next_training_does(dataset, 
     loud = once("loud")
     assert "INFO" not in quiet and "Training" not in quiet
     assert "INFO" in loud and "Training" in loud  # lerobot's own log and bar, as `safegil train` shows them
+    assert "lerobot train: policy safegil_mlp, 2 steps of batch 8, seed 0" in loud  # its config in one line
+    assert "'optimizer'" not in loud  # not the whole dict
