@@ -35,7 +35,7 @@ def _order(method: str) -> int:
 @dataclass(frozen=True)
 class ReportConfig:
     # directories searched recursively for eval metrics.json files (one path: one directory), read together: a
-    # figure of chosen runs is the report of those runs (`--runs runs/*/gail-* --runs runs/*/none-*`)
+    # figure of chosen runs is the report of those runs (one `--runs` per directory)
     runs: tuple[Path, ...] | Path
     out_dir: Path
     overwrite: bool = False
