@@ -25,6 +25,7 @@ from safegil_data.registry import make_track_aware_system, system_names
 from safegil_data.scenes import Scene, SceneBatch, load_scene, validate_task_scene
 from safegil_data.systems.base import WorldState
 from safegil_data.systems.task import ExpertConfig, TaskSystem, offered
+from safegil_data.worlds.sensed import AnalyticSensors, WorldPlant
 
 TERMINATIONS = ("collision", "success", "timeout")
 MAX_EPISODES = 100_000  # per collection (per round for DAgger): far beyond any study, far below running out of memory
@@ -256,16 +257,18 @@ class _ExpertStep:
         }
         self.plan = expert.initial_plan(count)  # (A, H, nu)
         self.inj_state = injector.initial_state(count)
-        self.full = None if world is None else world.lift(starts)  # (A, width) the simulator's states, in one
+        # the episodes in their world (the model, or a simulator keeping its own states), seen by the system's
+        # sensors: what evaluation runs in too
+        self.plant = WorldPlant(system, system if world is None else world, AnalyticSensors(system))
+        self.plant.reset(starts.cpu().numpy())
 
     def step(self, t, x, active, scenes, task):
         system, rows = self.system, active.tolist()
-        obs = system.observe(x, scenes, task.goals)  # (A, n_obs)
-        margin = system.margin(x[:, None, :], scenes)[:, 0]  # (A,)
+        obs, margin = self.plant.sense(x, scenes, task.goals, active)  # (A, n_obs), (A,)
         label, self.plan = self.expert.act(x, scenes, task, self.plan, [self.randoms[i].expert for i in rows])
         d, bound, self.inj_state = self.injector.disturb(
             x, scenes, [self.randoms[i].injector for i in rows], self.inj_state,
-            None if self.world is None else WorldState(self.world.name, self.full))
+            None if self.world is None else WorldState(self.world.name, self.plant.states[active.cpu()]))
         if self.actor is not None:
             applied = system.clip_control(self.actor(x, obs, label, [self.randoms[i].injector for i in rows]))
             d = applied - label  # (A, nu) how far the actor strayed from the expert
@@ -275,16 +278,11 @@ class _ExpertStep:
                            ("applied_action", applied), ("disturbance_bound", bound)):
             self.buffers[key][rows, t] = value.cpu().numpy()
         self.buffers["safety_margin"][rows, t] = margin.cpu().numpy()
-        if self.world is None:
-            nxt = system.step(x, applied)  # (A, nx)
-        else:
-            self.full = self.world.step(self.full, applied)  # (A, width)
-            nxt = self.world.project(self.full).to(x.device)  # (A, nx)
+        nxt = self.plant.step(x, applied, active)  # (A, nx)
         return nxt, system.margin(nxt[:, None, :], scenes)[:, 0]
 
     def keep(self, keep):
         self.plan = self.plan[keep]
-        self.full = None if self.full is None else self.full[keep.cpu()]
         self.inj_state = None if self.inj_state is None else self.inj_state[keep]
 
 

@@ -53,8 +53,9 @@ class WorldPlant:
         if self.world is self.system:
             return self.system.step(x, u)  # (A, nx)
         index = rows.cpu()
-        self.states[index] = self.world.step(self.states[index], u)  # (A, width)
-        return self.world.project(self.states[index]).to(x.device, x.dtype)  # (A, nx)
+        stepped = self.world.step(self.states[index], u)  # (A, width)
+        self.states[index] = stepped
+        return self.world.project(stepped).to(x.device, x.dtype)  # (A, nx)
 
     def sense(self, x: torch.Tensor, scenes: SceneBatch, goals: torch.Tensor, rows: torch.Tensor):
         return self.sensors.sense(x, scenes, goals, rows)
