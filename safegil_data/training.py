@@ -173,8 +173,8 @@ def quiet_lerobot_training() -> Iterator[None]:
 
 @contextlib.contextmanager
 def one_line_config_log() -> Iterator[None]:
-    """Within the block, lerobot's ``train()`` logs its configuration as one line instead of its whole dict (about
-    130 lines a seed); the whole of it is still saved as train_config.json in every checkpoint."""
+    """Within the block, lerobot's ``train()`` logs its configuration as one line instead of its whole dict,
+    pretty-printed, for every seed; the whole of it is still saved as train_config.json in every checkpoint."""
     import lerobot.scripts.lerobot_train as lerobot_train
 
     def summary(config: dict) -> str:
