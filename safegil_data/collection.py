@@ -223,8 +223,7 @@ def collect(config: CollectionConfig, on_episode: Callable[[Episode], None] | No
     injector = make_injector("none" if actor is not None else config.method, system, d_bar_max, device, **options)
     expert = system.make_expert(resolved.expert, device)
     seeds = episode_seeds(config.seed, config.episodes)
-    world = system.worlds()[config.dynamics]()
-    world = None if world is system else world  # the system's own step, or a simulator world
+    world = system.worlds()[config.dynamics]()  # the system itself, or a simulator world
     episodes: list[Episode] = []
     for lo, hi in episode_waves(config, start, stop):
         wave = list(range(lo, hi))
@@ -244,7 +243,7 @@ class _ExpertStep:
     def __init__(self, system: TaskSystem, expert, injector, randoms: list[_EpisodeRandom], max_steps: int,
                  actor: Actor | None, world, starts: torch.Tensor) -> None:
         self.system, self.expert, self.injector, self.randoms = system, expert, injector, randoms
-        self.actor, self.world = actor, world
+        self.actor = actor
         count = len(randoms)
         self.buffers = {  # (E, T, ...) what each episode's frames hold
             "observation": np.zeros((count, max_steps, system.n_obs), np.float32),
@@ -259,7 +258,7 @@ class _ExpertStep:
         self.inj_state = injector.initial_state(count)
         # the episodes in their world (the model, or a simulator keeping its own states), seen by the system's
         # sensors: what evaluation runs in too
-        self.plant = WorldPlant(system, system if world is None else world, AnalyticSensors(system))
+        self.plant = WorldPlant(system, world, AnalyticSensors(system))
         self.plant.reset(starts.cpu().numpy())
 
     def step(self, t, x, active, scenes, task):
@@ -268,7 +267,7 @@ class _ExpertStep:
         label, self.plan = self.expert.act(x, scenes, task, self.plan, [self.randoms[i].expert for i in rows])
         d, bound, self.inj_state = self.injector.disturb(
             x, scenes, [self.randoms[i].injector for i in rows], self.inj_state,
-            None if self.world is None else WorldState(self.world.name, self.plant.states[active.cpu()]))
+            None if self.plant.states is None else WorldState(self.plant.world.name, self.plant.states[active.cpu()]))
         if self.actor is not None:
             applied = system.clip_control(self.actor(x, obs, label, [self.randoms[i].injector for i in rows]))
             d = applied - label  # (A, nu) how far the actor strayed from the expert
@@ -289,7 +288,7 @@ class _ExpertStep:
 def _run_wave(system: TaskSystem, expert, injector, resolved: ResolvedCollection,
               wave: list[int], seeds: list[int], fixed_scene: Scene | None, device: torch.device,
               on_step: Callable[[int], None] | None, on_finish: Callable[[str], None] | None,
-              actor: Actor | None = None, world=None) -> list[Episode]:
+              actor: Actor | None, world) -> list[Episode]:
     randoms = [_EpisodeRandom(seeds[i]) for i in wave]
     scene_list = [fixed_scene if fixed_scene is not None else system.sample_scene(r.numpy) for r in randoms]
     starts = np.stack([system.sample_start(r.numpy, s) for r, s in zip(randoms, scene_list, strict=True)])
